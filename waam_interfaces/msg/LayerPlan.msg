@@ -1,0 +1,14 @@
+# The plan of the layer about to be printed, published by the build sequencer at each layer
+# start (latched, transient-local). The controller derives its targets from it. SI units.
+std_msgs/Header header
+string build_id               # identifier of the build
+string strategy               # baseline, loglog, rnn or rnn_adaptive
+uint32 layer                  # layer index i
+uint32 n_layers               # layers planned for the part
+int8 direction                # +1: s runs 0 -> L, -1: s runs L -> 0
+float64 path_length           # m, L
+float64 target_width          # m, w*
+float64[] s                   # m, grid of absolute path positions for the two arrays below
+float64[] target_height       # m, h^(i)*(s): target total height after this layer
+float64[] previous_height     # m, h^(i-1)(s): measured height after the previous layer
+bool active                   # false: build finished or aborted, controller goes idle

@@ -1,0 +1,11 @@
+# One-step-ahead prediction for control period k (Section II.E of the paper). SI units.
+std_msgs/Header header        # stamp: t_k, the start of the period the prediction is for
+uint32 layer                  # layer index i
+uint32 period                 # control period index k within the layer
+float64[2] input_applied      # m/s, u_{k-1} = [v_T, v_W] the state was advanced with
+float64[2] free_response      # m, ybar_{k+1} = C f(x_k, u_{k-1}) + d = [dh, w]
+float64[4] jacobian           # m/(m/s), J_k = C grad_u f(x_k, u_{k-1}), row-major 2x2
+float64[2] predicted_output   # m, yhat for the input u_{k-1} held (equal to free_response)
+float64 state_norm            # 1, Euclidean norm of the model state x_k
+uint32 model_version          # version of the model that made the prediction
+bool valid                    # false when the model could not predict (numbers undefined)
