@@ -12,7 +12,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>waam_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-pytorch-pip</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -1,0 +1,18 @@
+# Parameters of the build_sequencer node (ros__parameters; SI units). Loaded with
+# --params-file; every key is declared with its range by the node.
+build_sequencer:
+  ros__parameters:
+    use_sim_time: true
+    strategy: 'baseline'  # strategy when the goal names none
+    length: 0.11  # m, wall length L
+    target_width: 0.0052  # m, w*
+    target_height: 0.05  # m, total wall height H
+    layer_height: 0.0018  # m, nominal dh* per layer
+    n_layers: 25  # layers to print at most (0: until the target height)
+    dwell: 45.0  # s, inter-layer wait on the node clock
+    grid_step: 0.0005  # m, path grid of the layer plan
+    edge_exclusion: 0.005  # m, excluded at each end for the *_ex SDs
+    pause_sim_during_finetune: true  # hold the sim clock while fine-tuning (sim only)
+    layer_timeout: 600.0  # s (wall), longest a layer may take before abort
+    service_timeout: 60.0  # s (wall), longest wait for a service answer
+    finetune_layers: 1  # layers the fine-tuning uses

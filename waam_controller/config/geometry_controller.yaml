@@ -1,0 +1,20 @@
+# Parameters of the geometry_controller node (ros__parameters; SI units). Loaded with
+# --params-file; every key is declared with its range by the node.
+geometry_controller:
+  ros__parameters:
+    use_sim_time: true
+    strategy: 'rnn'  # strategy used when the layer plan names none
+    regularisation: [0.01, 0.1]  # Lambda = diag(l_vT, l_vW), dimensionless
+    weights: [1.0, 1.0]  # W = diag(w_dh, w_w), dimensionless
+    max_increment: [0.002, 0.00423]  # m/s, |u_k - u_{k-1}| limit per step
+    input_min: [0.002, 0.0212]  # m/s, lower bounds of [v_T, v_W]
+    input_max: [0.015, 0.1058]  # m/s, upper bounds of [v_T, v_W]
+    step_size: 0.3  # alpha of u_k = u_{k-1} + alpha du
+    control_rate: 10.0  # Hz, control periods per second
+    target: [0.0018, 0.0052]  # m, nominal [dh*, w*] (the plan overrides w*)
+    nominal_input: [0.0075, 0.0635]  # m/s, u* = [v_T*, v_W*]
+    vpd_band: [0.0, 0.0]  # v_W/v_T band [min, max] kept by the QP ([0, 0]: off)
+    fallback: 'hold'  # what a fault falls back to
+    loglog_path: ''  # log-log coefficients (JSON); "": the shipped ones
+    max_layer_height_target: 0.004  # m, cap on dh* per step
+    prediction_timeout: 0.05  # s (wall), wait for the prediction of a period

@@ -1,0 +1,344 @@
+"""Build sequencer: the `build_part` action server that prints a thin wall layer by layer.
+
+For each layer: publish the layer plan (targets and the previous layer's measured heights;
+the robot positions the torch at the layer start, the controller takes its targets from
+it), arc on, the controller streams commands at 10 Hz until the path end, arc off (the cell
+stops the arc at the path end; the run-out lets the trailing scanner cover the end), record
+the layer (`layer_record`), give feedback, and wait the inter-layer time on the node clock
+(sim time in simulation). With the rnn_adaptive strategy it calls `fine_tune` during the
+wait and waits until the prediction node runs the new version. Cancel turns the arc off at
+once and deactivates the plan.
+"""
+import threading
+import time
+import uuid
+
+import numpy as np
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import Temperature
+from std_srvs.srv import SetBool
+from waam_common import qos
+from waam_common.node_main import run_node
+from waam_common.params import declare_all, Param
+from waam_interfaces.action import BuildPart
+from waam_interfaces.msg import (ArcState, BeadGeometry, ControlStep, LayerPlan, LayerRecord,
+                                 LayerStats, ModelInfo, TorchState, WireFeedState)
+from waam_interfaces.srv import FineTune
+
+from waam_controller.core.stats import build_summary, layer_statistics
+from waam_controller.core.targets import LayerPlanner, PreviousLayer
+
+STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+
+PARAMS = [
+    Param('strategy', 'baseline', 'strategy when the goal names none', choices=STRATEGIES),
+    Param('length', 0.110, 'm, wall length L', 0.01, 2.0),
+    Param('target_width', 0.0052, 'm, w*', 1e-4, 0.05),
+    Param('target_height', 0.050, 'm, total wall height H', 1e-4, 1.0),
+    Param('layer_height', 0.0018, 'm, nominal dh* per layer', 1e-5, 0.02),
+    Param('n_layers', 25, 'layers to print at most (0: until the target height)', 0, 10000),
+    Param('dwell', 45.0, 's, inter-layer wait on the node clock', 0.0, 3600.0),
+    Param('grid_step', 0.0005, 'm, path grid of the layer plan', 1e-5, 0.01),
+    Param('edge_exclusion', 0.005, 'm, excluded at each end for the *_ex SDs', 0.0, 0.1),
+    Param('pause_sim_during_finetune', True, 'hold the sim clock while fine-tuning (sim only)'),
+    Param('layer_timeout', 600.0, 's (wall), longest a layer may take before abort',
+          1.0, 86400.0),
+    Param('service_timeout', 60.0, 's (wall), longest wait for a service answer', 0.1, 3600.0),
+    Param('finetune_layers', 1, 'layers the fine-tuning uses', 1, 100),
+]
+
+
+class BuildSequencer(Node):
+    """Serves `build_part`."""
+
+    def __init__(self, **kwargs):
+        super().__init__('build_sequencer', **kwargs)
+        self.p = declare_all(self, PARAMS)
+        self._lock = threading.Lock()
+        data = MutuallyExclusiveCallbackGroup()
+        self._cb = ReentrantCallbackGroup()
+        self.torch = None
+        self.arc = None
+        self.active_model = None
+        self._geometry, self._steps, self._applied, self._temps = [], {}, {}, []
+        self._recording = False
+        self._plan_pub = self.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
+        self._record_pub = self.create_publisher(LayerRecord, 'layer_record', qos.RECORD)
+        self.create_subscription(TorchState, 'torch_state', self._on_torch, qos.STATE,
+                                 callback_group=data)
+        self.create_subscription(ArcState, 'arc_state', self._on_arc, qos.LATCHED,
+                                 callback_group=data)
+        self.create_subscription(BeadGeometry, 'bead_geometry', self._on_geometry, qos.CONTROL,
+                                 callback_group=data)
+        self.create_subscription(ControlStep, 'control_step', self._on_step, qos.CONTROL,
+                                 callback_group=data)
+        self.create_subscription(WireFeedState, 'wire_feed_state', self._on_feed, qos.CONTROL,
+                                 callback_group=data)
+        self.create_subscription(Temperature, 'temperature_proxy', self._on_temp, qos.CONTROL,
+                                 callback_group=data)
+        self.create_subscription(ModelInfo, 'active_model', self._on_model, qos.LATCHED,
+                                 callback_group=data)
+        self._arc_client = self.create_client(SetBool, 'arc_enable', callback_group=self._cb)
+        self._tune_client = self.create_client(FineTune, 'fine_tune', callback_group=self._cb)
+        self._pause_client = self.create_client(SetBool, 'pause_simulation',
+                                                callback_group=self._cb)
+        self._server = ActionServer(self, BuildPart, 'build_part', self._execute,
+                                    goal_callback=self._on_goal,
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                    callback_group=self._cb)
+        self._busy = False
+
+    # --- data ---------------------------------------------------------------------------
+    def _on_torch(self, msg):
+        self.torch = msg
+
+    def _on_arc(self, msg):
+        self.arc = msg
+
+    def _on_model(self, msg):
+        self.active_model = msg
+
+    def _on_geometry(self, msg):
+        if self._recording and msg.layer == self._layer:
+            with self._lock:
+                self._geometry.append(msg)
+
+    def _on_step(self, msg):
+        if self._recording and msg.layer == self._layer:
+            with self._lock:
+                self._steps[msg.period] = msg
+
+    def _on_feed(self, msg):
+        if self._recording and msg.layer == self._layer and msg.period > 0:
+            with self._lock:
+                self._applied[msg.period - 1] = msg.applied
+
+    def _on_temp(self, msg):
+        if self._recording and self.arc is not None and self.arc.arc_on:
+            with self._lock:
+                self._temps.append(msg.temperature)
+
+    # --- helpers ------------------------------------------------------------------------
+    def now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _wait(self, predicate, timeout: float, goal=None) -> bool:
+        """Poll `predicate` until true (True) or `timeout` wall seconds (False)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            if goal is not None and goal.is_cancel_requested:
+                return False
+            time.sleep(0.002)
+        return predicate()
+
+    def _call(self, client, request):
+        if not client.wait_for_service(timeout_sec=min(5.0, self.p['service_timeout'])):
+            return None
+        future = client.call_async(request)
+        if not self._wait(future.done, self.p['service_timeout']):
+            client.remove_pending_request(future)
+            return None
+        return future.result()
+
+    def _arc(self, on: bool):
+        return self._call(self._arc_client, SetBool.Request(data=on))
+
+    def _pause(self, on: bool) -> None:
+        if self.p['pause_sim_during_finetune'] and self._pause_client.service_is_ready():
+            self._call(self._pause_client, SetBool.Request(data=on))
+
+    def _on_goal(self, goal):
+        if self._busy:
+            self.get_logger().warn('build_part refused: a build is running')
+            return GoalResponse.REJECT
+        if goal.strategy and goal.strategy not in STRATEGIES:
+            self.get_logger().warn('build_part refused: unknown strategy %r' % goal.strategy)
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    # --- the build ----------------------------------------------------------------------
+    def _execute(self, goal_handle):
+        self._busy = True
+        try:
+            return self._build(goal_handle)
+        finally:
+            self._busy = False
+            self._recording = False
+
+    def _build(self, goal_handle):
+        g = goal_handle.request
+        p = self.p
+        strategy = g.strategy or p['strategy']
+        length = g.length or p['length']
+        width = g.target_width or p['target_width']
+        planner = LayerPlanner(length=length, width=width,
+                               total_height=g.target_height or p['target_height'],
+                               layer_height=g.layer_height or p['layer_height'])
+        n_layers = min(planner.n_layers, g.n_layers or p['n_layers'] or planner.n_layers)
+        dwell = g.dwell if g.dwell >= 0.0 else p['dwell']
+        build_id = g.build_id or 'build-' + uuid.uuid4().hex[:8]
+        grid = np.arange(0.0, length + 0.5 * p['grid_step'], p['grid_step'])
+        grid[-1] = length
+        prev = PreviousLayer.substrate()
+        result = BuildPart.Result()
+        stats = []
+        self.get_logger().info('build %s: %d layers, strategy %s' % (build_id, n_layers, strategy))
+        for i in range(n_layers):
+            direction = planner.direction(i)
+            plan = LayerPlan()
+            plan.header.stamp = self.get_clock().now().to_msg()
+            plan.build_id, plan.strategy, plan.layer, plan.n_layers = build_id, strategy, i, n_layers
+            plan.direction, plan.path_length, plan.target_width = direction, length, width
+            plan.s = grid.tolist()
+            plan.target_height = planner.target_height(i, grid).tolist()
+            prev_h = prev.at(grid) if not prev.empty else planner.target_height(i - 1, grid)
+            plan.previous_height = [float(v) for v in prev_h]
+            plan.active = True
+            with self._lock:
+                self._layer = i
+                self._geometry, self._steps, self._applied, self._temps = [], {}, {}, []
+            self._recording = True
+            self._plan_pub.publish(plan)
+            start = 0.0 if direction > 0 else length
+            ready = self._wait(lambda: self.torch is not None and self.torch.layer == i
+                               and abs(self.torch.s - start) < 1e-4 and not self.torch.moving,
+                               p['service_timeout'], goal_handle)
+            answer = self._arc(True) if ready else None
+            if answer is None or not answer.success:
+                why = ('torch did not reach the layer start' if not ready else
+                       'power source did not answer' if answer is None else answer.message)
+                return self._abort(goal_handle, result, stats, i, 'arc on refused: ' + why)
+            t_on = self.now()
+            # Printing: until the arc is off and the run-out has ended.
+            done = self._wait(lambda: self.arc is not None and not self.arc.arc_on
+                              and self.torch is not None and self.torch.at_path_end
+                              and not self.torch.moving and self.now() > t_on,
+                              p['layer_timeout'], goal_handle)
+            self._arc(False)
+            if goal_handle.is_cancel_requested:
+                self._deactivate()
+                goal_handle.canceled()
+                return self._finish(result, stats, i, False, 'canceled')
+            if not done:
+                return self._abort(goal_handle, result, stats, i, 'layer %d timed out' % i)
+            t_off = self.now()
+            # Let the last measurements of the layer arrive (flush of the processor).
+            self._wait(lambda: self.now() >= t_off + min(1.0, dwell), p['layer_timeout'])
+            self._recording = False
+            record, st = self._record(i, direction, length, strategy)
+            self._record_pub.publish(record)
+            stats.append(st)
+            prev = PreviousLayer(record.s, record.total_height)
+            fb = BuildPart.Feedback()
+            fb.layer, fb.n_layers, fb.stats, fb.state = i, n_layers, record.stats, 'dwell'
+            goal_handle.publish_feedback(fb)
+            if strategy == 'rnn_adaptive' and i + 1 < n_layers:
+                self._fine_tune(i)
+            self._wait(lambda: self.now() >= t_off + dwell, p['layer_timeout'] + dwell,
+                       goal_handle)
+            if goal_handle.is_cancel_requested:
+                self._deactivate()
+                goal_handle.canceled()
+                return self._finish(result, stats, i + 1, False, 'canceled')
+        self._deactivate()
+        goal_handle.succeed()
+        return self._finish(result, stats, n_layers, True, 'built %d layers' % n_layers)
+
+    def _fine_tune(self, layer: int) -> None:
+        self._pause(True)
+        try:
+            req = FineTune.Request(layer=layer, n_layers=self.p['finetune_layers'],
+                                   activate=True)
+            res = self._call(self._tune_client, req)
+            if res is None:
+                self.get_logger().warn('fine_tune did not answer; keeping the active model')
+            elif res.accepted:
+                self._wait(lambda: self.active_model is not None
+                           and self.active_model.version == res.version,
+                           self.p['service_timeout'])
+            else:
+                self.get_logger().info('fine-tuning after layer %d rejected: %s'
+                                       % (layer, res.message))
+        finally:
+            self._pause(False)
+
+    def _record(self, layer, direction, length, strategy):
+        with self._lock:
+            geoms = sorted((g for g in self._geometry if g.valid), key=lambda g: g.s)
+            steps = [self._steps[k] for k in sorted(self._steps)]
+            applied = dict(self._applied)
+            temps = list(self._temps)
+        end = length if direction > 0 else 0.0
+        s_end = np.array([st.s for st in steps[1:]] + [end]) if steps else np.empty(0)
+        gs = np.array([g.s for g in geoms])
+        rec = LayerRecord()
+        rec.header.stamp = self.get_clock().now().to_msg()
+        rec.strategy = strategy
+        rec.model_version = steps[-1].model_version if steps else 0
+        rec.s = s_end.tolist()
+        rec.torch_speed = [st.input[0] for st in steps]
+        rec.wire_feed_rate = [applied.get(st.period, st.input[1]) for st in steps]
+
+        def at(values):
+            if gs.size < 2:
+                return [float('nan')] * len(s_end)
+            v = np.interp(s_end, gs, np.array(values))
+            v[(s_end < gs[0]) | (s_end > gs[-1])] = np.nan
+            return v.tolist()
+        rec.layer_height = at([g.layer_height for g in geoms])
+        rec.width = at([g.width for g in geoms])
+        rec.total_height = at([g.total_height for g in geoms])
+        rec.predicted_layer_height = [st.predicted[0] for st in steps]
+        rec.predicted_width = [st.predicted[1] for st in steps]
+        rec.target_layer_height = [st.target[0] for st in steps]
+        rec.target_width = [st.target[1] for st in steps]
+        rec.temperature = temps
+        st = layer_statistics(
+            layer, direction, length, gs, [g.total_height for g in geoms],
+            [g.width for g in geoms], rec.layer_height, rec.predicted_layer_height,
+            rec.predicted_width, temps, sum(1 for x in steps if x.fallback_reason),
+            self.p['edge_exclusion'])
+        rec.stats = to_msg(st)
+        return rec, st
+
+    def _deactivate(self) -> None:
+        self._arc(False)
+        plan = LayerPlan(active=False)
+        plan.header.stamp = self.get_clock().now().to_msg()
+        self._plan_pub.publish(plan)
+
+    def _abort(self, goal_handle, result, stats, layers, message):
+        self.get_logger().error(message)
+        self._deactivate()
+        goal_handle.abort()
+        return self._finish(result, stats, layers, False, message)
+
+    def _finish(self, result, stats, layers, success, message):
+        result.success, result.message, result.layers_done = success, message, layers
+        result.layers = [to_msg(s) for s in stats]
+        summary = build_summary(stats)
+        result.mean_height_sd = summary['mean_height_sd']
+        result.mean_width_sd = summary['mean_width_sd']
+        result.mean_height_sd_ex = summary['mean_height_sd_ex']
+        result.mean_width_sd_ex = summary['mean_width_sd_ex']
+        return result
+
+
+def to_msg(st) -> LayerStats:
+    m = LayerStats()
+    for key, value in st.as_dict().items():
+        setattr(m, key, value)
+    return m
+
+
+def main(args=None):
+    raise SystemExit(run_node(BuildSequencer, args, executor=MultiThreadedExecutor(4)))
+
+
+if __name__ == '__main__':
+    main()

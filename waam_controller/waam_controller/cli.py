@@ -1,0 +1,247 @@
+"""`waam`: one command line for the jobs of the stack. `waam <job> --help` for each.
+
+  waam bringup   start the node graph (simulated cell by default) until Ctrl-C
+  waam build     one build of a thin wall through the node graph, with its table
+"""
+import argparse
+import datetime
+import json
+import math
+import os
+import random
+import sys
+import time
+
+from waam_controller.graph import default_graph, Graph, NODE_NAMES
+
+MM = 1e3
+
+
+def _domain_env(args) -> dict:
+    env = dict(os.environ)
+    domain = args.domain_id if args.domain_id is not None else \
+        int(env.get('ROS_DOMAIN_ID') or random.randint(100, 200))
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.update({'ROS_DOMAIN_ID': env['ROS_DOMAIN_ID'],
+                       'ROS_AUTOMATIC_DISCOVERY_RANGE': env['ROS_AUTOMATIC_DISCOVERY_RANGE']})
+    return env
+
+
+def _run_dir(args, kind: str) -> str:
+    if getattr(args, 'out', None):
+        path = args.out
+    else:
+        stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+        path = os.path.join('runs', '%s-%s' % (kind, stamp))
+    os.makedirs(path, exist_ok=True)
+    return path
+
+
+def _overrides(args) -> dict:
+    o = {'cell_sim': {'seed': str(args.seed), 'real_time_factor': str(args.real_time_factor)}}
+    if getattr(args, 'model', None):
+        o['rnn_prediction'] = {'model_path': args.model}
+        o['model_adapter'] = {'model_path': args.model}
+    return o
+
+
+def _start_graph(args, run_dir: str, env: dict) -> Graph:
+    overrides = _overrides(args)
+    # Fine-tuned versions belong to the run that made them.
+    overrides.setdefault('model_adapter', {})['version_dir'] = os.path.join(run_dir, 'models')
+    graph = Graph(default_graph(sim=not args.no_sim), os.path.join(run_dir, 'logs'), env,
+                  override_dir=args.params_dir, overrides=overrides)
+    graph.start()
+    try:
+        graph.wait_ready(args.startup_timeout)
+    except RuntimeError:
+        graph.stop()
+        raise
+    return graph
+
+
+def cmd_bringup(args) -> int:
+    env = _domain_env(args)
+    run_dir = _run_dir(args, 'bringup')
+    graph = _start_graph(args, run_dir, env)
+    names = [n for spec in graph.specs for n in NODE_NAMES.get(spec.name, [spec.name])]
+    print('node graph up on ROS_DOMAIN_ID=%s: %s' % (env['ROS_DOMAIN_ID'], ', '.join(names)))
+    print('logs in %s; Ctrl-C stops every node' % os.path.join(run_dir, 'logs'))
+    status = 0
+    try:
+        if args.show:
+            status = _show_traffic(args.show)
+        else:
+            while not graph.failed():
+                time.sleep(0.2)
+            status = 1
+            print('a node failed: %s' % graph.failed(), file=sys.stderr)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        codes = graph.stop()
+    bad = {n: c for n, c in codes.items() if c not in (0, -2)}
+    if bad:
+        print('exit statuses: %s' % bad, file=sys.stderr)
+    return status or (1 if bad else 0)
+
+
+def _show_traffic(seconds: float) -> int:
+    """Count the messages on the graph's topics for a while and print the rates."""
+    import rclpy
+    from rclpy.node import Node
+    from waam_common.qos import CONTROL, SENSOR, STATE
+    from waam_interfaces.msg import BeadGeometry, LineProfile, TorchState, WireFeedState
+    from rosgraph_msgs.msg import Clock
+    rclpy.init()
+    node = Node('waam_traffic_probe')
+    topics = [('/clock', Clock, SENSOR), ('torch_state', TorchState, STATE),
+              ('line_profile', LineProfile, SENSOR), ('wire_feed_state', WireFeedState, CONTROL),
+              ('bead_geometry', BeadGeometry, CONTROL)]
+    counts = {t: 0 for t, _, _ in topics}
+    for name, typ, q in topics:
+        node.create_subscription(typ, name, lambda _m, n=name: counts.__setitem__(n, counts[n] + 1),
+                                 q)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    for name, n in counts.items():
+        print('%-18s %8d messages in %.1f s' % (name, n, seconds))
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0 if counts['/clock'] > 0 else 1
+
+
+def _fmt(v, scale=MM, digits=3):
+    return '   nan' if v is None or not math.isfinite(v) else ('%.*f' % (digits, v * scale))
+
+
+def print_layer_table(layers, out=sys.stdout) -> None:
+    out.write('layer dir  h_sd[mm] w_sd[mm] h_sd_ex  w_sd_ex  dh[mm]  w[mm]  fallbacks\n')
+    for st in layers:
+        out.write('%5d %3d  %8s %8s %8s %8s %7s %6s %6d\n' % (
+            st['layer'], st['direction'], _fmt(st['height_sd']), _fmt(st['width_sd']),
+            _fmt(st['height_sd_ex']), _fmt(st['width_sd_ex']),
+            _fmt(st['mean_layer_height'], digits=2), _fmt(st['mean_width'], digits=2),
+            st['fallback_count']))
+
+
+def cmd_build(args) -> int:
+    env = _domain_env(args)
+    run_dir = _run_dir(args, 'build')
+    graph = _start_graph(args, run_dir, env)
+    try:
+        result = run_build_goal(args)
+    finally:
+        codes = graph.stop()
+    if result is None:
+        return 1
+    layers = result['layers']
+    print_layer_table(layers)
+    print('mean height SD %s mm, width SD %s mm (edges excluded: %s, %s mm); %s'
+          % (_fmt(result['mean_height_sd']), _fmt(result['mean_width_sd']),
+             _fmt(result['mean_height_sd_ex']), _fmt(result['mean_width_sd_ex']),
+             result['message']))
+    result['exit_statuses'] = codes
+    result['run_dir'] = run_dir
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(result, f, indent=2)
+    return 0 if result['success'] else 1
+
+
+def run_build_goal(args):
+    """Send one build_part goal and wait for its result (a dict), printing progress."""
+    import rclpy
+    from rclpy.action import ActionClient
+    from rclpy.node import Node
+    from waam_interfaces.action import BuildPart
+    rclpy.init()
+    node = Node('waam_build_client')
+    client = ActionClient(node, BuildPart, 'build_part')
+    try:
+        if not client.wait_for_server(timeout_sec=args.startup_timeout):
+            print('build_part action server not available', file=sys.stderr)
+            return None
+        goal = BuildPart.Goal(build_id=args.build_id or '', strategy=args.strategy,
+                              n_layers=args.layers, dwell=args.dwell)
+        t0 = time.monotonic()
+
+        def feedback(msg):
+            fb = msg.feedback
+            print('layer %2d/%d done  height SD %s mm  width SD %s mm  (%.1f s)'
+                  % (fb.layer + 1, fb.n_layers, _fmt(fb.stats.height_sd),
+                     _fmt(fb.stats.width_sd), time.monotonic() - t0), flush=True)
+        future = client.send_goal_async(goal, feedback_callback=feedback)
+        rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
+        handle = future.result()
+        if handle is None or not handle.accepted:
+            print('build goal rejected', file=sys.stderr)
+            return None
+        res_future = handle.get_result_async()
+        end = time.monotonic() + args.timeout
+        while not res_future.done() and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        if not res_future.done():
+            handle.cancel_goal_async()
+            print('build did not finish within %.0f s' % args.timeout, file=sys.stderr)
+            return None
+        r = res_future.result().result
+        fields = [f for f in r.layers[0].get_fields_and_field_types()] if r.layers else []
+        return {
+            'success': r.success, 'message': r.message, 'layers_done': r.layers_done,
+            'strategy': args.strategy, 'wall_time': time.monotonic() - t0,
+            'mean_height_sd': r.mean_height_sd, 'mean_width_sd': r.mean_width_sd,
+            'mean_height_sd_ex': r.mean_height_sd_ex, 'mean_width_sd_ex': r.mean_width_sd_ex,
+            'layers': [{f: getattr(st, f) for f in fields} for st in r.layers],
+        }
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _graph_args(p):
+    p.add_argument('--domain-id', type=int, default=None,
+                   help='ROS_DOMAIN_ID of the graph (default: $ROS_DOMAIN_ID or a random one)')
+    p.add_argument('--params-dir', default=None,
+                   help='folder of YAML files that replace the installed ones by name')
+    p.add_argument('--no-sim', action='store_true',
+                   help='do not start the simulated cell (real drivers provide the topics)')
+    p.add_argument('--seed', type=int, default=0, help='plant seed')
+    p.add_argument('--real-time-factor', type=float, default=0.0,
+                   help='sim seconds per wall second between layers (0: as fast as possible)')
+    p.add_argument('--model', default='', help='model file for prediction and adaptation')
+    p.add_argument('--startup-timeout', type=float, default=60.0, help='s')
+    p.add_argument('--out', default=None, help='run folder (default runs/<job>-<time>)')
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='waam', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest='job', required=True)
+    p = sub.add_parser('bringup', help='start the node graph until Ctrl-C')
+    _graph_args(p)
+    p.add_argument('--show', type=float, default=0.0, metavar='SECONDS',
+                   help='count the messages on the main topics for SECONDS, then stop')
+    p.set_defaults(func=cmd_bringup)
+    p = sub.add_parser('build', help='one build of a thin wall through the node graph')
+    _graph_args(p)
+    p.add_argument('--strategy', default='baseline',
+                   choices=('baseline', 'loglog', 'rnn', 'rnn_adaptive'))
+    p.add_argument('--layers', type=int, default=25, help='layers to print')
+    p.add_argument('--dwell', type=float, default=45.0, help='s, inter-layer wait (sim time)')
+    p.add_argument('--build-id', default='', help='identifier of the build')
+    p.add_argument('--timeout', type=float, default=3600.0, help='s (wall) for the build')
+    p.add_argument('--json', default=None, metavar='PATH', help='write the figures as JSON')
+    p.set_defaults(func=cmd_build)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""Per-layer statistics of a build (the paper's height and width SD, Section IV.C)."""
+from dataclasses import asdict, dataclass
+import math
+
+import numpy as np
+
+
+@dataclass
+class LayerStatistics:
+    """SDs over the path of one layer, SI units (m, degC); NaN where there was no data."""
+
+    layer: int
+    direction: int
+    height_sd: float
+    width_sd: float
+    height_sd_ex: float
+    width_sd_ex: float
+    edge_exclusion: float
+    mean_layer_height: float
+    mean_width: float
+    dh_prediction_mae: float
+    w_prediction_mae: float
+    temperature_sd: float
+    fallback_count: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _sd(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.std(x)) if x.size >= 2 else math.nan
+
+
+def _mean(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.mean(x)) if x.size else math.nan
+
+
+def layer_statistics(layer: int, direction: int, length: float, s, total_height, width,
+                     layer_height=(), predicted_dh=(), predicted_w=(), temperature=(),
+                     fallback_count: int = 0, edge_exclusion: float = 0.005) -> LayerStatistics:
+    """SD of the wall height h(s) and of the width w(s) over one layer.
+
+    `s` (m) is the absolute path position of each sample; the `*_ex` values leave out
+    `edge_exclusion` metres at each arc on/off end (the paper excludes 5 mm). Prediction
+    errors compare `predicted_*` with the measured `layer_height` and `width` sample by
+    sample. Non-finite samples are ignored.
+    """
+    s = np.asarray(s, dtype=float)
+    h = np.asarray(total_height, dtype=float)
+    w = np.asarray(width, dtype=float)
+    inner = (s >= edge_exclusion) & (s <= length - edge_exclusion)
+    dh = np.asarray(layer_height, dtype=float)
+    pdh = np.asarray(predicted_dh, dtype=float)
+    pw = np.asarray(predicted_w, dtype=float)
+    dh_mae = _mean(np.abs(pdh - dh)) if pdh.size == dh.size and dh.size else math.nan
+    w_mae = _mean(np.abs(pw - w)) if pw.size == w.size and w.size else math.nan
+    return LayerStatistics(
+        layer=int(layer), direction=int(direction),
+        height_sd=_sd(h), width_sd=_sd(w), height_sd_ex=_sd(h[inner]),
+        width_sd_ex=_sd(w[inner]), edge_exclusion=float(edge_exclusion),
+        mean_layer_height=_mean(dh), mean_width=_mean(w), dh_prediction_mae=dh_mae,
+        w_prediction_mae=w_mae, temperature_sd=_sd(np.asarray(temperature, dtype=float)),
+        fallback_count=int(fallback_count))
+
+
+def build_summary(layers) -> dict:
+    """Layer-averaged SDs (the paper's Table of height and width SD), m."""
+    keys = ('height_sd', 'width_sd', 'height_sd_ex', 'width_sd_ex', 'temperature_sd')
+    out = {}
+    for key in keys:
+        vals = np.array([getattr(x, key) for x in layers], dtype=float)
+        out['mean_' + key] = _mean(vals)
+    out['layers'] = len(layers)
+    return out

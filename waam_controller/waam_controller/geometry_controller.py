@@ -1,0 +1,231 @@
+"""The 10 Hz one-step-ahead geometry controller (Section II.E of the paper).
+
+Period k (shared notes, "one control period"): the boundary message `wire_feed_state`
+stamped t_k tells that period k begins and which wire feed was applied in period k-1; the
+prediction node answers with the prediction stamped t_k; this node takes exactly that
+prediction (not an older one), the target y* at the path position the torch will reach,
+solves the QP and publishes u_k stamped t_k. Strategies that need no model (baseline,
+log-log) answer the boundary at once. If the prediction stamped t_k has not arrived within
+`prediction_timeout` of wall time, the controller falls back (hold or log-log, by parameter)
+and says so on `diagnostics`; every command it publishes lies within the bounds and rate
+limits whatever arrives (see core.safety).
+"""
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from waam_common import qos
+from waam_common.node_main import run_node
+from waam_common.params import declare_all, Param, ParameterError
+from waam_common.stamps import to_ns, to_stamp
+from waam_interfaces.msg import (ControlStep, LayerPlan, ModelPrediction, ProcessCommand,
+                                 TorchState, WireFeedState)
+from waam_model.core.loglog import LogLogModel
+from waam_model.defaults import DEFAULT_LOGLOG, resolve
+
+from waam_controller.core.qp import ControllerConfig
+from waam_controller.core.safety import Reason
+from waam_controller.core.strategies import make_strategy, TickContext
+from waam_controller.core.targets import PreviousLayer, target_position
+
+STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+
+PARAMS = [
+    Param('strategy', 'rnn', 'strategy used when the layer plan names none', choices=STRATEGIES),
+    Param('regularisation', [0.01, 0.1], 'Lambda = diag(l_vT, l_vW), dimensionless', 0.0, 1e6),
+    Param('weights', [1.0, 1.0], 'W = diag(w_dh, w_w), dimensionless', 0.0, 1e6),
+    Param('max_increment', [0.002, 0.00423], 'm/s, |u_k - u_{k-1}| limit per step',
+          1e-6, 0.1),
+    Param('input_min', [0.002, 0.0212], 'm/s, lower bounds of [v_T, v_W]', 0.0, 1.0),
+    Param('input_max', [0.015, 0.1058], 'm/s, upper bounds of [v_T, v_W]', 1e-4, 1.0),
+    Param('step_size', 0.3, 'alpha of u_k = u_{k-1} + alpha du', 1e-3, 1.0),
+    Param('control_rate', 10.0, 'Hz, control periods per second', 1.0, 100.0),
+    Param('target', [0.0018, 0.0052], 'm, nominal [dh*, w*] (the plan overrides w*)',
+          1e-5, 0.1),
+    Param('nominal_input', [0.0075, 0.0635], 'm/s, u* = [v_T*, v_W*]', 1e-4, 1.0),
+    Param('vpd_band', [0.0, 0.0], 'v_W/v_T band [min, max] kept by the QP ([0, 0]: off)',
+          0.0, 1000.0),
+    Param('fallback', 'hold', 'what a fault falls back to', choices=('hold', 'loglog')),
+    Param('loglog_path', '', 'log-log coefficients (JSON); "": the shipped ones'),
+    Param('max_layer_height_target', 0.004, 'm, cap on dh* per step', 1e-4, 0.02),
+    Param('prediction_timeout', 0.05, 's (wall), wait for the prediction of a period',
+          0.001, 5.0),
+]
+
+
+class GeometryController(Node):
+    """Publishes one process command per control period while a layer is printed."""
+
+    def __init__(self, **kwargs):
+        super().__init__('geometry_controller', **kwargs)
+        p = declare_all(self, PARAMS)
+        for name in ('regularisation', 'weights', 'max_increment', 'input_min', 'input_max',
+                     'target', 'nominal_input', 'vpd_band'):
+            if len(p[name]) != 2:
+                raise ParameterError("parameter '%s': value %r must hold 2 numbers"
+                                     % (name, p[name]))
+        band = tuple(p['vpd_band']) if p['vpd_band'][1] > 0.0 else None
+        self.config = ControllerConfig(
+            lam=p['regularisation'], weights=p['weights'], du_max=p['max_increment'],
+            u_min=p['input_min'], u_max=p['input_max'], alpha=p['step_size'],
+            control_rate=p['control_rate'], target=p['target'], u_nominal=p['nominal_input'],
+            vpd_band=band, fallback=p['fallback'], dh_max_target=p['max_layer_height_target'])
+        try:
+            self.config.validate()
+        except ValueError as err:
+            raise ParameterError(str(err))
+        self.default_strategy = p['strategy']
+        self.loglog = LogLogModel.load(resolve(p['loglog_path'], DEFAULT_LOGLOG))
+        self.timeout = p['prediction_timeout']
+        self.period = 1.0 / p['control_rate']
+        self.period_ns = int(round(1e9 * self.period))
+        self.strategy = None
+        self.plan = None
+        self.prev = None
+        self.torch = None
+        self.last_command = None
+        self.fallbacks = {}
+        self._predictions = {}
+        self._pending = None
+        self._cmd_pub = self.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
+        self._step_pub = self.create_publisher(ControlStep, 'control_step', qos.CONTROL)
+        self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
+        self.create_subscription(LayerPlan, 'layer_plan', self.on_plan, qos.LATCHED)
+        self.create_subscription(TorchState, 'torch_state', self._on_torch, qos.STATE)
+        self.create_subscription(WireFeedState, 'wire_feed_state', self.on_boundary,
+                                 qos.CONTROL)
+        self.create_subscription(ModelPrediction, 'prediction', self.on_prediction,
+                                 qos.CONTROL)
+        self.create_timer(0.002, self._check_deadline,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    # --- inputs -------------------------------------------------------------------------
+    def on_plan(self, msg: LayerPlan) -> None:
+        if not msg.active:
+            self.plan = None
+            self._pending = None
+            return
+        name = msg.strategy or self.default_strategy
+        if name not in STRATEGIES:
+            self.get_logger().error('layer plan names unknown strategy %r, using %r'
+                                    % (name, self.default_strategy))
+            name = self.default_strategy
+        self.plan = msg
+        self.prev = PreviousLayer(msg.s, msg.previous_height, substrate=msg.layer == 0)
+        self.target_s = np.asarray(msg.s, dtype=float)
+        self.target_h = np.asarray(msg.target_height, dtype=float)
+        self.width_target = msg.target_width if msg.target_width > 0.0 else self.config.target[1]
+        self.strategy = make_strategy(name, self.config, loglog=self.loglog)
+        self.strategy.reset_layer(self.config.u_nominal)
+        self.last_command = None
+
+    def _on_torch(self, msg: TorchState) -> None:
+        self.torch = msg
+
+    def on_boundary(self, msg: WireFeedState) -> None:
+        plan = self.plan
+        if not msg.arc_on or plan is None or msg.layer != plan.layer:
+            return
+        t_ns = to_ns(msg.header.stamp)
+        if msg.period == 0 or self.last_command is None:
+            u_prev = np.array(self.config.u_nominal, dtype=float)
+        else:
+            u_prev = np.array([self.last_command.torch_speed, msg.applied])
+        self._pending = (t_ns, msg.period, u_prev, self._steady_now() + self.timeout)
+        if not self.strategy.needs_prediction or t_ns in self._predictions:
+            self._tick()
+
+    def on_prediction(self, msg: ModelPrediction) -> None:
+        t_ns = to_ns(msg.header.stamp)
+        self._predictions[t_ns] = msg
+        if len(self._predictions) > 20:
+            del self._predictions[min(self._predictions)]
+        if self._pending is not None and self._pending[0] == t_ns:
+            self._tick()
+
+    def _check_deadline(self) -> None:
+        if self._pending is not None and self._steady_now() > self._pending[3]:
+            self._tick()
+
+    @staticmethod
+    def _steady_now() -> float:
+        return time.monotonic()
+
+    # --- the tick -----------------------------------------------------------------------
+    def _tick(self) -> None:
+        t_ns, k, u_prev, _ = self._pending
+        self._pending = None
+        plan = self.plan
+        pred = self._predictions.get(t_ns)
+        prediction, age, version = None, math.inf, 0
+        if pred is not None and pred.valid:
+            prediction = (np.array(pred.free_response), np.array(pred.jacobian).reshape(2, 2))
+            age, version = 0.0, pred.model_version
+        elif self._predictions:
+            age = (t_ns - max(self._predictions)) * 1e-9
+        s_now = self.torch.s if self.torch is not None else (
+            0.0 if plan.direction >= 0 else plan.path_length)
+        s_target = target_position(s_now, float(u_prev[0]), self.period,
+                                   1 if plan.direction >= 0 else -1, plan.path_length)
+        y_target = self._target(s_target)
+        ctx = TickContext(u_prev=u_prev, y_target=y_target, prediction=prediction,
+                          prediction_age_s=age, now=t_ns * 1e-9,
+                          model_available=pred is not None or not self.strategy.needs_prediction)
+        out = self.strategy.step(ctx)
+        fell_back = out.reason is not Reason.OK
+        cmd = ProcessCommand()
+        cmd.header.stamp = to_stamp(t_ns * 1e-9)
+        cmd.torch_speed, cmd.wire_feed_rate = float(out.u[0]), float(out.u[1])
+        cmd.arc_on = True
+        cmd.layer = plan.layer
+        cmd.direction = 1 if plan.direction >= 0 else -1
+        cmd.period = k
+        cmd.mode = ProcessCommand.MODE_NOMINAL if not fell_back else (
+            ProcessCommand.MODE_FALLBACK_LOGLOG if self.config.fallback == 'loglog'
+            else ProcessCommand.MODE_FALLBACK_HOLD)
+        self._cmd_pub.publish(cmd)
+        self.last_command = cmd
+        step = ControlStep()
+        step.header.stamp = cmd.header.stamp
+        step.layer, step.period = plan.layer, k
+        step.strategy = self.strategy.name
+        step.s, step.s_target = float(s_now), float(s_target)
+        step.input_previous = [float(v) for v in u_prev]
+        step.input = [cmd.torch_speed, cmd.wire_feed_rate]
+        step.target = [float(v) for v in out.y_target]
+        step.predicted = [float(v) for v in out.predicted_y]
+        step.qp_status = out.qp_status
+        step.fallback_reason = out.reason.value if fell_back else ''
+        step.model_version = version
+        self._step_pub.publish(step)
+        if fell_back:
+            self.fallbacks[out.reason.value] = self.fallbacks.get(out.reason.value, 0) + 1
+            self._report(step)
+
+    def _target(self, s: float) -> np.ndarray:
+        h_star = float(np.interp(s, self.target_s, self.target_h))
+        dh = min(max(h_star - float(self.prev.at(s)), 0.0), self.config.dh_max_target)
+        return np.array([dh, self.width_target])
+
+    def _report(self, step: ControlStep) -> None:
+        d = DiagnosticArray()
+        d.header.stamp = step.header.stamp
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN, name='geometry_controller',
+                              message='fallback: ' + step.fallback_reason,
+                              hardware_id='controller')
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.fallbacks.items())]
+        st.values.append(KeyValue(key='layer', value=str(step.layer)))
+        st.values.append(KeyValue(key='period', value=str(step.period)))
+        d.status = [st]
+        self._diag_pub.publish(d)
+
+
+def main(args=None):
+    raise SystemExit(run_node(GeometryController, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,143 @@
+"""Bring-up of the node graph as separate processes (what the launch file does on a stock
+ROS 2 install, for machines without `ros2 launch`). No rclpy here: plain subprocesses.
+
+Each node runs its installed console script (`lib/<package>/<executable>`) with the YAML
+parameters installed in `share/<package>/config/`, the same files the launch file uses.
+"""
+from dataclasses import dataclass, field
+import os
+import signal
+import subprocess
+import time
+from typing import Dict, List, Optional
+
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+
+@dataclass
+class NodeSpec:
+    package: str
+    executable: str
+    params: List[str] = field(default_factory=list)  # config file names in share/<pkg>/config
+    extra: List[str] = field(default_factory=list)   # extra --ros-args
+
+    @property
+    def name(self) -> str:
+        return self.executable
+
+
+SIM_CELL = NodeSpec('waam_sim_hw', 'cell_sim', [
+    'waam_sim_hw:cell_sim.yaml', 'waam_sim_hw:robot_streaming.yaml',
+    'waam_sim_hw:wire_feed_driver.yaml', 'waam_sim_hw:power_source.yaml',
+    'waam_scanner:line_scanner.yaml'])
+PROCESSING = [
+    NodeSpec('waam_scanner', 'profile_processor', ['waam_scanner:profile_processor.yaml']),
+    NodeSpec('waam_model', 'rnn_prediction', ['waam_model:rnn_prediction.yaml']),
+    NodeSpec('waam_model', 'model_adapter', ['waam_model:model_adapter.yaml']),
+    NodeSpec('waam_controller', 'geometry_controller',
+             ['waam_controller:geometry_controller.yaml']),
+    NodeSpec('waam_controller', 'build_sequencer', ['waam_controller:build_sequencer.yaml']),
+]
+# Node names each process brings up (cell_sim composes the simulated hardware nodes).
+NODE_NAMES = {
+    'cell_sim': ['cell_sim', 'robot_streaming', 'wire_feed_driver', 'power_source',
+                 'line_scanner'],
+}
+
+
+def default_graph(sim: bool = True) -> List[NodeSpec]:
+    return ([SIM_CELL] if sim else []) + list(PROCESSING)
+
+
+def executable_path(package: str, executable: str) -> str:
+    return os.path.join(get_package_prefix(package), 'lib', package, executable)
+
+
+def config_path(ref: str, override_dir: Optional[str] = None) -> str:
+    """'pkg:file.yaml' -> the installed file, or the same name in `override_dir`."""
+    package, _, name = ref.partition(':')
+    if override_dir and os.path.exists(os.path.join(override_dir, name)):
+        return os.path.join(override_dir, name)
+    return os.path.join(get_package_share_directory(package), 'config', name)
+
+
+def command(spec: NodeSpec, override_dir: Optional[str] = None,
+            overrides: Optional[Dict[str, str]] = None) -> List[str]:
+    cmd = [executable_path(spec.package, spec.executable), '--ros-args']
+    for ref in spec.params:
+        cmd += ['--params-file', config_path(ref, override_dir)]
+    for key, value in (overrides or {}).items():
+        cmd += ['-p', '%s:=%s' % (key, value)]
+    return cmd + list(spec.extra)
+
+
+class Graph:
+    """Starts the node processes, waits until each says 'ready', stops them on request."""
+
+    def __init__(self, specs: List[NodeSpec], log_dir: str, env: Optional[dict] = None,
+                 override_dir: Optional[str] = None,
+                 overrides: Optional[Dict[str, Dict[str, str]]] = None):
+        self.specs = specs
+        self.log_dir = log_dir
+        self.env = dict(os.environ if env is None else env)
+        self.override_dir = override_dir
+        self.overrides = overrides or {}
+        self.procs: Dict[str, subprocess.Popen] = {}
+        os.makedirs(log_dir, exist_ok=True)
+
+    def log_path(self, name: str) -> str:
+        return os.path.join(self.log_dir, name + '.log')
+
+    def start(self) -> None:
+        for spec in self.specs:
+            log = open(self.log_path(spec.name), 'w')
+            self.procs[spec.name] = subprocess.Popen(
+                command(spec, self.override_dir, self.overrides.get(spec.name)),
+                stdout=log, stderr=subprocess.STDOUT, env=self.env,
+                start_new_session=True)
+            log.close()
+
+    def wait_ready(self, timeout: float = 60.0) -> None:
+        """Block until every process logged 'ready'; raise RuntimeError naming the laggards."""
+        end = time.monotonic() + timeout
+        waiting = set(self.procs)
+        while waiting and time.monotonic() < end:
+            for name in list(waiting):
+                proc = self.procs[name]
+                text = self.read_log(name)
+                if proc.poll() is not None:
+                    raise RuntimeError('%s exited with status %s during start-up:\n%s'
+                                       % (name, proc.returncode, text[-2000:]))
+                if '] ready' in text or ': ready' in text:
+                    waiting.discard(name)
+            time.sleep(0.05)
+        if waiting:
+            raise RuntimeError('not ready after %.0f s: %s' % (timeout, ', '.join(sorted(waiting))))
+
+    def read_log(self, name: str) -> str:
+        try:
+            with open(self.log_path(name)) as f:
+                return f.read()
+        except OSError:
+            return ''
+
+    def failed(self) -> Dict[str, int]:
+        return {n: p.returncode for n, p in self.procs.items()
+                if p.poll() is not None and p.returncode != 0}
+
+    def stop(self, timeout: float = 5.0) -> Dict[str, int]:
+        """SIGINT every process, wait, SIGKILL what is left; return the exit statuses."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        end = time.monotonic() + timeout
+        for proc in self.procs.values():
+            try:
+                proc.wait(max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        return {n: p.returncode for n, p in self.procs.items()}

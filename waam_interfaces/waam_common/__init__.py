@@ -1,0 +1,1 @@
+"""Helpers shared by the WAAM nodes: declared parameters, QoS profiles, stamps, main()."""

@@ -1,0 +1,27 @@
+"""QoS profiles per stream (ros2/demos quality_of_service_demo; nav2 conventions)."""
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+# Raw sensor streams at 250 Hz (line profiles, joint states): best effort, newest wins.
+SENSOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                    reliability=ReliabilityPolicy.BEST_EFFORT,
+                    durability=DurabilityPolicy.VOLATILE)
+# Process commands, applied inputs, predictions, geometry: every sample matters.
+CONTROL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+# Streamed robot state at 250 Hz: reliable so the sequencer sees the path end.
+STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                   reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.VOLATILE)
+# Latched state: the active model, the layer plan, the arc state.
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Per-layer records: reliable, a late joiner gets the recent layers.
+RECORD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# /clock as rclpy's own time source subscribes to it.
+CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                   reliability=ReliabilityPolicy.BEST_EFFORT,
+                   durability=DurabilityPolicy.VOLATILE)

@@ -1,0 +1,15 @@
+# Parameters of the model_adapter node (ros__parameters; SI units). Loaded with
+# --params-file; every key is declared with its range by the node.
+model_adapter:
+  ros__parameters:
+    use_sim_time: true
+    model_path: ''  # initial model file; "": the shipped size-16 RNN
+    version_dir: 'runs/models'  # folder where every fine-tuned version is kept
+    n_layers: 1  # how many most recent layers to fine-tune on
+    regularisation: 0.01  # lambda of ||theta - theta_i||^2
+    epochs: 150  # Adam steps per fine-tuning
+    learning_rate: 0.003  # Adam learning rate
+    holdout_fraction: 0.25  # fraction at the end of each layer held out for the acceptance test
+    max_seconds: 20.0  # s, wall-time cap of one fine-tuning
+    seed: 0  # seed of the fine-tuning
+    threads: 1  # torch CPU threads

@@ -1,0 +1,150 @@
+"""RNN prediction node: steps the learned model once per control period.
+
+Triggered by the period boundary (`wire_feed_state` stamped t_k, which closes period k-1):
+it advances the model state with the input applied in period k-1, x_k = f(x_{k-1}, u_{k-1}),
+and publishes for the controller, stamped t_k, the free response
+ybar = C f(x_k, u_{k-1}) + d and the Jacobian J_k = C grad_u f(x_k, u_{k-1}) (see
+shared notes, "one control period"). The state is reset at every arc on (x_0 = 0, as in the
+paper) or warm-started, by parameter. The per-tick path is the numpy export of the torch
+model (`core.fastpath`), a few microseconds, and never touches the disk: a new model
+version announced on `model_update` is loaded between layers.
+"""
+import math
+
+import numpy as np
+from rclpy.node import Node
+from waam_common import qos
+from waam_common.node_main import run_node
+from waam_common.params import declare_all, Param, ParameterError
+from waam_common.stamps import to_ns
+from waam_interfaces.msg import ModelInfo, ModelPrediction, ProcessCommand, WireFeedState
+
+from waam_model.core.fastpath import OnlinePredictor
+from waam_model.core.io import load_model, ModelFileError
+from waam_model.defaults import DEFAULT_RNN, resolve
+
+PARAMS = [
+    Param('model_path', '', 'model file (.pt with its .json); "": the shipped size-16 RNN'),
+    Param('state_reset', 'layer_start', 'model state at arc on: zero (paper) or kept',
+          choices=('layer_start', 'warm_start')),
+    Param('nominal_input', [0.0075, 0.0635], 'm/s, [v_T, v_W] assumed before the first '
+          'command of a layer', 0.0, 1.0),
+    Param('control_rate', 10.0, 'Hz, control periods per second', 1.0, 100.0),
+]
+
+
+def model_info(meta: dict, path: str) -> ModelInfo:
+    m = ModelInfo()
+    m.version = int(meta.get('version', 1))
+    m.parent_version = int(meta.get('parent_version') or m.version)
+    m.structure = str(meta.get('structure', ''))
+    m.size = int(meta.get('size', 0))
+    m.path = path
+    m.fingerprint = str(meta.get('data_fingerprint', ''))
+    return m
+
+
+class RnnPrediction(Node):
+    """Publishes ybar and J for every control period while the arc burns."""
+
+    def __init__(self, **kwargs):
+        super().__init__('rnn_prediction', **kwargs)
+        p = declare_all(self, PARAMS)
+        if len(p['nominal_input']) != 2:
+            raise ParameterError("parameter 'nominal_input': value %r must hold 2 numbers "
+                                 '[v_T, v_W]' % (p['nominal_input'],))
+        self.reset_each_layer = p['state_reset'] == 'layer_start'
+        self.u_nominal = np.array(p['nominal_input'], dtype=float)
+        self.period_ns = int(round(1e9 / p['control_rate']))
+        path = resolve(p['model_path'], DEFAULT_RNN)
+        self._info_pub = self.create_publisher(ModelInfo, 'active_model', qos.LATCHED)
+        self.predictor = None
+        self.info = None
+        self._pending = None
+        self.in_layer = False
+        try:
+            self._activate(path)
+        except ModelFileError as err:
+            # Loses nothing: the controller sees no prediction and falls back.
+            self.get_logger().error('model not loaded, publishing no predictions: %s' % err)
+        self._last_cmd = None
+        self.u_prev = self.u_nominal.copy()
+        self.predictions = 0
+        self._pub = self.create_publisher(ModelPrediction, 'prediction', qos.CONTROL)
+        self.create_subscription(ProcessCommand, 'process_command', self._on_command,
+                                 qos.CONTROL)
+        self.create_subscription(WireFeedState, 'wire_feed_state', self.on_boundary,
+                                 qos.CONTROL)
+        self.create_subscription(ModelInfo, 'model_update', self._on_update, qos.LATCHED)
+
+    def _activate(self, path: str) -> None:
+        model, meta = load_model(path)
+        self.predictor = OnlinePredictor.from_model(model)
+        self.info = model_info(meta, path)
+        self._info_pub.publish(self.info)
+        self.get_logger().info('model version %d (%s, size %d) active from %s'
+                               % (self.info.version, self.info.structure, self.info.size, path))
+
+    def _on_update(self, msg: ModelInfo) -> None:
+        if self.info is not None and msg.version == self.info.version:
+            return
+        self._pending = msg
+        if not self.in_layer:
+            self._swap()
+
+    def _swap(self) -> None:
+        msg, self._pending = self._pending, None
+        try:
+            self._activate(msg.path)
+        except ModelFileError as err:
+            self.get_logger().error('model update to version %d refused, keeping %s: %s'
+                                    % (msg.version, self.info.version if self.info else '-',
+                                       err))
+
+    def _on_command(self, msg: ProcessCommand) -> None:
+        self._last_cmd = msg
+
+    def on_boundary(self, msg: WireFeedState) -> None:
+        if not msg.arc_on:
+            self.in_layer = False
+            if self._pending is not None:
+                self._swap()
+            return
+        if self.predictor is None:
+            return
+        t_ns = to_ns(msg.header.stamp)
+        if msg.period == 0 or not self.in_layer:
+            self.in_layer = True
+            if self.reset_each_layer:
+                self.predictor.reset()
+            self.u_prev = self.u_nominal.copy()
+            ybar, jac = self.predictor.predict(self.u_prev)
+        else:
+            cmd = self._last_cmd
+            if cmd is not None and to_ns(cmd.header.stamp) == t_ns - self.period_ns:
+                self.u_prev = np.array([cmd.torch_speed, msg.applied])
+            else:
+                # No command for period k-1 reached us: the hardware held the previous one.
+                self.u_prev = np.array([self.u_prev[0], msg.applied])
+            ybar, jac = self.predictor.step(self.u_prev)
+        out = ModelPrediction()
+        out.header.stamp = msg.header.stamp
+        out.layer = msg.layer
+        out.period = msg.period
+        out.input_applied = [float(v) for v in self.u_prev]
+        out.free_response = [float(v) for v in ybar]
+        out.jacobian = [float(v) for v in np.asarray(jac).reshape(4)]
+        out.predicted_output = out.free_response
+        out.state_norm = float(self.predictor.state_norm())
+        out.model_version = self.info.version
+        out.valid = all(math.isfinite(v) for v in out.free_response + out.jacobian)
+        self._pub.publish(out)
+        self.predictions += 1
+
+
+def main(args=None):
+    raise SystemExit(run_node(RnnPrediction, args))
+
+
+if __name__ == '__main__':
+    main()

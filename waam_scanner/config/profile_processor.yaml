@@ -1,0 +1,10 @@
+# Parameters of the profile_processor node (ros__parameters; SI units). Loaded with
+# --params-file; every key is declared with its range by the node.
+profile_processor:
+  ros__parameters:
+    use_sim_time: true
+    control_rate: 10.0  # Hz, rate of bead_geometry (one per control period)
+    min_valid_profiles: 5  # valid lines a period needs for a valid measurement
+    max_points: 4096  # lines with more points are refused as oversized
+    bin_width: 0.0005  # m, path bin of the recorded layer surface
+    flush_delay: 0.2  # s, how long after a period ends its geometry is published when no newer line arrives

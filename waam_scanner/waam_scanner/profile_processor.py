@@ -1,0 +1,132 @@
+"""Profile processing: laser lines in at 250 Hz, bead geometry out at the control rate.
+
+Each line is read with the robust extractor of `core.profile` (a line it cannot read is
+marked invalid, never turned into a number). The lines of one control period (grouped by
+their stamps on the sim or wall clock) are aggregated into one `BeadGeometry`, tagged with
+the path position the scanner measured. The layer height increment is measured against the
+previous layer's surface as this node recorded it, looked up by absolute path position, so
+back-and-forth layers line up.
+"""
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from waam_common import qos
+from waam_common.node_main import run_node
+from waam_common.params import declare_all, Param
+from waam_common.stamps import to_sec, to_stamp
+from waam_interfaces.msg import BeadGeometry, LineProfile
+
+from waam_scanner.conversions import profile_points
+from waam_scanner.core.height_map import LayerHeightMap
+from waam_scanner.core.profile import extract_geometry, ScannerParams, window_geometry
+
+PARAMS = [
+    Param('control_rate', 10.0, 'Hz, rate of bead_geometry (one per control period)',
+          1.0, 100.0),
+    Param('min_valid_profiles', 5, 'valid lines a period needs for a valid measurement',
+          1, 1000),
+    Param('max_points', 4096, 'lines with more points are refused as oversized', 16, 65536),
+    Param('bin_width', 0.0005, 'm, path bin of the recorded layer surface', 1e-5, 0.01),
+    Param('flush_delay', 0.2, 's, how long after a period ends its geometry is published '
+          'when no newer line arrives', 0.0, 10.0),
+]
+
+
+class ProfileProcessor(Node):
+    """Turns laser-line profiles into bead geometry at the control rate."""
+
+    def __init__(self, **kwargs):
+        super().__init__('profile_processor', **kwargs)
+        p = declare_all(self, PARAMS)
+        self.period = 1.0 / p['control_rate']
+        self.min_valid = p['min_valid_profiles']
+        self.max_points = p['max_points']
+        self.flush_delay = p['flush_delay']
+        self.params = ScannerParams()
+        self.surface = LayerHeightMap(bin_width=p['bin_width'])
+        self.layer = None
+        self.direction = 1
+        self._window = None          # index of the period being collected
+        self._geoms, self._s = [], []
+        self._last_window_seen = None
+        self.invalid_lines = 0
+        self._pub = self.create_publisher(BeadGeometry, 'bead_geometry', qos.CONTROL)
+        self._diag = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
+        self.create_subscription(LineProfile, 'line_profile', self.on_profile, qos.SENSOR)
+        self.create_timer(self.period, self._flush_if_due)
+
+    def on_profile(self, msg: LineProfile) -> None:
+        t = to_sec(msg.header.stamp)
+        window = math.floor(t / self.period + 1e-9)
+        if self._window is not None and (window > self._window or msg.layer != self.layer):
+            self._flush()
+        elif self._window is not None and window < self._window:
+            return  # a line from a period already published: out of order, dropped
+        if msg.layer != self.layer:
+            if self.layer is not None:
+                self.surface.start_layer(msg.layer)
+            self.layer = msg.layer
+        self.direction = msg.direction
+        self._window = window
+        y, z = profile_points(msg)
+        g = extract_geometry(y, z, self.params, max_points=self.max_points)
+        if not g.valid:
+            self.invalid_lines += 1
+        self._geoms.append(g)
+        self._s.append(msg.s)
+
+    def _flush_if_due(self) -> None:
+        if self._window is None:
+            return
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if now >= (self._window + 1) * self.period + self.flush_delay:
+            self._flush()
+
+    def _flush(self) -> None:
+        geoms, svals, window = self._geoms, self._s, self._window
+        self._geoms, self._s, self._window = [], [], None
+        if not geoms:
+            return
+        valid, top, width, s = window_geometry(geoms, svals, min_valid=self.min_valid)
+        m = BeadGeometry()
+        m.header.stamp = to_stamp((window + 1) * self.period)
+        m.layer = self.layer
+        m.direction = self.direction
+        m.n_profiles = sum(1 for g in geoms if g.valid)
+        m.s = float(s) if math.isfinite(s) else float(svals[len(svals) // 2])
+        if valid:
+            prev = self.surface.previous(s)
+            self.surface.add(s, top)
+            dh = top - prev
+            valid = math.isfinite(dh)
+        if valid:
+            m.valid = True
+            m.layer_height, m.width, m.total_height = float(dh), float(width), float(top)
+        else:
+            m.valid = False
+            m.layer_height = m.width = m.total_height = float('nan')
+            m.reason = 'only %d of %d lines readable' % (m.n_profiles, len(geoms)) \
+                if m.n_profiles < self.min_valid else 'no previous-layer surface at s'
+            self._report(m)
+        self._pub.publish(m)
+
+    def _report(self, m: BeadGeometry) -> None:
+        d = DiagnosticArray()
+        d.header.stamp = m.header.stamp
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN, name='profile_processor',
+                              message='invalid bead geometry: ' + m.reason,
+                              hardware_id='line_scanner')
+        st.values = [KeyValue(key='layer', value=str(m.layer)),
+                     KeyValue(key='s', value='%.4f' % m.s),
+                     KeyValue(key='invalid_lines_total', value=str(self.invalid_lines))]
+        d.status = [st]
+        self._diag.publish(d)
+
+
+def main(args=None):
+    raise SystemExit(run_node(ProfileProcessor, args))
+
+
+if __name__ == '__main__':
+    main()

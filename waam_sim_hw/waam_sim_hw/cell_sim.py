@@ -1,0 +1,283 @@
+"""The simulated WAAM cell: process plant, sim clock and the simulated hardware nodes.
+
+One process holds the physics (the plant chosen by the `plant` parameter) and drives, in
+lockstep, the simulated hardware nodes that a real cell replaces by its drivers:
+`robot_streaming`, `wire_feed_driver`, `power_source` and the `line_scanner`. They are
+separate nodes with their own parameters and topics; they share this process only so that
+the simulator can step them deterministically.
+
+Time: the simulator publishes `/clock`. In every control period k (t_k = k * period) while
+the arc burns it first publishes the period boundary (`wire_feed_state`, the applied input
+of period k-1), then waits for the `process_command` stamped t_k (lockstep), or for
+`lockstep_timeout` seconds of wall time, which it reports and counts, holding the last
+command. It then simulates the period at the robot feedback rate, streaming torch states,
+joint states and laser lines. Between layers it runs free, at `real_time_factor` (0: as
+fast as it can), and it stops the clock while `pause_simulation` holds it (used by the
+sequencer while it fine-tunes, so sim builds stay deterministic).
+"""
+import importlib
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Temperature
+from std_srvs.srv import SetBool
+from waam_common import qos
+from waam_common.params import declare_all, Param, ParameterError
+from waam_common.stamps import to_ns, to_stamp
+from waam_interfaces.msg import LayerPlan, ProcessCommand
+from waam_scanner.line_scanner import LineScanner
+
+from waam_sim_hw.core.protocol import check_plant
+from waam_sim_hw.power_source import PowerSource
+from waam_sim_hw.robot_streaming import RobotStreaming
+from waam_sim_hw.wire_feed_driver import WireFeedDriver
+
+PARAMS = [
+    Param('plant', 'waam_sim_hw.core.plant:ThinWallPlant',
+          'module:Class of the process plant (see the README, "Plant protocol")'),
+    Param('material_preset', '', 'YAML material preset of the plant ("": the default)'),
+    Param('seed', 0, 'seed of the process noise of the plant', 0, 2**31 - 1),
+    Param('control_rate', 10.0, 'Hz, control periods per second', 1.0, 100.0),
+    Param('feedback_rate', 250.0, 'Hz, robot feedback and laser lines per second',
+          10.0, 1000.0),
+    Param('real_time_factor', 0.0, 'sim seconds per wall second between layers (0: free)',
+          0.0, 1e6),
+    Param('lockstep', True, 'advance a control period only once its command arrived'),
+    Param('lockstep_timeout', 2.0, 's (wall), how long to wait for a command', 0.001, 60.0),
+    Param('temperature_rate', 10.0, 'Hz, rate of the temperature proxy', 0.1, 250.0),
+]
+
+
+def load_plant(spec: str, preset: str):
+    """Instantiate the plant class named `module:Class` and check it follows the protocol."""
+    module_name, _, cls_name = spec.partition(':')
+    if not module_name or not cls_name:
+        raise ParameterError("parameter 'plant': value %r is not of the form module:Class"
+                             % spec)
+    try:
+        cls = getattr(importlib.import_module(module_name), cls_name)
+    except (ImportError, AttributeError) as err:
+        raise ParameterError("parameter 'plant': cannot load %r (%s)" % (spec, err))
+    plant = cls.from_preset(preset) if preset and hasattr(cls, 'from_preset') else cls()
+    try:
+        check_plant(plant)
+    except TypeError as err:
+        raise ParameterError("parameter 'plant': %r does not follow the plant protocol: %s"
+                             % (spec, err))
+    return plant
+
+
+class CellSim(Node):
+    """Steps the plant and the simulated hardware nodes, publishes /clock."""
+
+    def __init__(self, **kwargs):
+        super().__init__('cell_sim', **kwargs)
+        p = declare_all(self, PARAMS)
+        self.plant = load_plant(p['plant'], p['material_preset'])
+        self.seed = p['seed']
+        self.plant.reset(self.seed)
+        self.period_ns = int(round(1e9 / p['control_rate']))
+        self.substeps = max(1, int(round(p['feedback_rate'] / p['control_rate'])))
+        self.dt = self.period_ns * 1e-9 / self.substeps
+        self.rtf = p['real_time_factor']
+        self.lockstep = p['lockstep']
+        self.timeout = p['lockstep_timeout']
+        self.temp_every = max(1, int(round(p['control_rate'] / p['temperature_rate'])))
+
+        self.robot = RobotStreaming(driven=True)
+        self.feeder = WireFeedDriver(driven=True)
+        self.power = PowerSource(driven=True, torch_state_source=self._torch_for_power)
+        self.scanner = LineScanner(driven=True)
+        self.children = [self.robot, self.feeder, self.power, self.scanner]
+
+        self.k = 0                      # global control period index, t_k = k * period
+        self.layer_period = 0           # period index within the layer
+        self.build_id = None
+        self.layer_in_progress = False  # between arc on and the end of the run-out
+        self.paused = False
+        self.missed_commands = 0
+        self._commands = {}
+        self._last_command = None
+        self._boundary_done = False
+        self._wait_since = None
+        self._wall0 = time.monotonic()
+        self._arc = False
+
+        self._clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK)
+        self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy', qos.CONTROL)
+        self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
+        self.create_subscription(ProcessCommand, 'process_command', self._on_command,
+                                 qos.CONTROL)
+        self.create_subscription(LayerPlan, 'layer_plan', self._on_plan, qos.LATCHED)
+        self.create_service(SetBool, 'pause_simulation', self._on_pause)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.001, self._run, clock=self._steady)
+
+    # --- inputs -------------------------------------------------------------------------
+    def _on_command(self, msg: ProcessCommand) -> None:
+        self._commands[to_ns(msg.header.stamp)] = msg
+        if len(self._commands) > 100:  # commands nobody will ask for (stale stamps)
+            for key in sorted(self._commands)[:50]:
+                del self._commands[key]
+        if self._wait_since is not None and to_ns(msg.header.stamp) == self.k * self.period_ns:
+            self._run()
+
+    def _on_plan(self, msg: LayerPlan) -> None:
+        if msg.active and (msg.build_id != self.build_id):
+            self.build_id = msg.build_id
+            if msg.layer == 0:
+                self.plant.reset(self.seed)
+        self.robot.on_plan(msg)
+        if msg.active:
+            self.plant.start_layer(msg.layer, 1 if msg.direction >= 0 else -1)
+
+    def _on_pause(self, request, response):
+        self.paused = bool(request.data)
+        response.success, response.message = True, 'paused' if self.paused else 'running'
+        return response
+
+    def _torch_for_power(self):
+        r = self.robot.robot
+        return (self.robot.s, r.direction, r.params.length, self.layer_in_progress)
+
+    # --- the loop -----------------------------------------------------------------------
+    def _run(self) -> None:
+        wall_end = time.monotonic() + 0.02  # stay responsive to callbacks
+        while not self.paused and time.monotonic() < wall_end:
+            if self.rtf > 0.0 and not self.power.arc_on:
+                if self.k * self.period_ns * 1e-9 > self.rtf * (time.monotonic() - self._wall0):
+                    return
+            if not self._boundary_done:
+                self._begin_period()
+            if self.power.arc_on and self.lockstep:
+                cmd = self._commands.pop(self.k * self.period_ns, None)
+                if cmd is None:
+                    if time.monotonic() - self._wait_since < self.timeout:
+                        return
+                    self.missed_commands += 1
+                    self._report(DiagnosticStatus.WARN, 'no command for period %d of layer %d '
+                                 'within %.3f s: holding the last one'
+                                 % (self.layer_period, self.robot.layer, self.timeout))
+                else:
+                    self._apply(cmd)
+            elif self.power.arc_on:
+                cmd = self._commands.pop(max(self._commands), None) if self._commands else None
+                if cmd is not None:
+                    self._apply(cmd)
+            self._simulate_period()
+            self._boundary_done = False
+            self._wait_since = None
+
+    def _begin_period(self) -> None:
+        stamp = to_stamp(self.k * self.period_ns * 1e-9)
+        arc = self.power.arc_on
+        if arc and not self._arc:
+            self.layer_period = 0
+            self.layer_in_progress = True
+            self.feeder.layer = self.robot.layer
+        self._arc = arc
+        self.feeder.publish_boundary(stamp, arc, self.layer_period)
+        self.power.publish_state(stamp)
+        self._boundary_done = True
+        self._wait_since = time.monotonic()
+
+    def _apply(self, cmd: ProcessCommand) -> None:
+        self._last_command = cmd
+        self.robot.on_command(cmd)
+        self.feeder.on_command(cmd)
+
+    def _simulate_period(self) -> None:
+        t0 = self.k * self.period_ns * 1e-9
+        arc = self.power.arc_on
+        robot = self.robot.robot
+        if arc or self.layer_in_progress:
+            v_w = self.feeder.feed_for_period(arc)
+            direction = robot.direction
+            for j in range(1, self.substeps + 1):
+                stamp = to_stamp(t0 + j * self.dt)
+                if self.power.arc_on:
+                    self.robot.advance(self.dt)
+                    self.plant.step(self.dt, robot.s, robot.speed, v_w, True)
+                    if self.robot.in_runout:
+                        # The robot program ends the arc at the path end.
+                        self.power.arc_off('path end')
+                        self.plant.end_layer()
+                        v_w = 0.0
+                else:
+                    self.robot.advance(self.dt)
+                    self.plant.idle(self.dt)
+                    if not self.robot.in_runout:
+                        self.layer_in_progress = False
+                self._publish_clock(stamp)
+                self.robot.publish_state(stamp)
+                if self.layer_in_progress:
+                    self.scanner.publish_line(stamp, self.robot.layer, direction, self.robot.s,
+                                              self.plant.surface)
+            if arc and self.layer_period % self.temp_every == 0:
+                self._publish_temperature(stamp, robot.s, direction)
+            self.layer_period += 1
+        else:
+            self.feeder.feed_for_period(False)
+            self.plant.idle(self.period_ns * 1e-9)
+            stamp = to_stamp(t0 + self.period_ns * 1e-9)
+            self._publish_clock(stamp)
+            self.robot.publish_state(stamp)
+        self.k += 1
+
+    # --- outputs ------------------------------------------------------------------------
+    def _publish_clock(self, stamp) -> None:
+        m = ClockMsg()
+        m.clock = stamp
+        self._clock_pub.publish(m)
+
+    def _publish_temperature(self, stamp, s, direction) -> None:
+        m = Temperature()
+        m.header.stamp = stamp
+        m.header.frame_id = 'thermal_camera'
+        m.temperature = float(self.plant.temperature_proxy(s, direction))
+        m.variance = 0.0
+        self._temp_pub.publish(m)
+
+    def _report(self, level, message: str) -> None:
+        self.get_logger().warn(message)
+        d = DiagnosticArray()
+        d.header.stamp = to_stamp(self.k * self.period_ns * 1e-9)
+        st = DiagnosticStatus(level=level, name='cell_sim', message=message,
+                              hardware_id='simulated_cell')
+        st.values = [KeyValue(key='missed_commands', value=str(self.missed_commands))]
+        d.status = [st]
+        self._diag_pub.publish(d)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    sim = None
+    status = 0
+    try:
+        sim = CellSim()
+        executor = SingleThreadedExecutor()
+        for node in [sim] + sim.children:
+            executor.add_node(node)
+        sim.get_logger().info('ready')
+        executor.spin()
+    except ParameterError as err:
+        print('[ERROR] %s' % err, file=sys.stderr, flush=True)
+        status = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if sim is not None:
+            for node in sim.children + [sim]:
+                node.destroy_node()
+        rclpy.try_shutdown()
+    raise SystemExit(status)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,96 @@
+"""Power source node (simulated): arc on/off on request, refused with a reason.
+
+`arc_enable` (std_srvs/SetBool) turns the arc on only when the torch is at the start of a
+layer path and no fault is active; arc off is always accepted. `arc_state` is latched and
+republished on every change.
+"""
+from rclpy.node import Node
+from std_srvs.srv import SetBool
+from waam_common import qos
+from waam_common.node_main import run_node
+from waam_common.params import declare_all, Param
+from waam_interfaces.msg import ArcState, TorchState
+
+PARAMS = [
+    Param('start_tolerance', 0.001, 'm, how close to the path start the torch must be',
+          0.0, 0.05),
+    Param('fault', False, 'fault injection: a fault is active and arc on is refused'),
+    Param('state_rate', 10.0, 'Hz, republish rate of arc_state (stand-alone)', 0.1, 100.0),
+]
+
+
+class PowerSource(Node):
+    """Arc on/off with interlocks."""
+
+    def __init__(self, driven: bool = False, torch_state_source=None, **kwargs):
+        super().__init__('power_source', **kwargs)
+        p = declare_all(self, PARAMS)
+        self.tolerance = p['start_tolerance']
+        self.fault = p['fault']
+        self.arc_on = False
+        self.reason = ''
+        self._torch = None
+        self._torch_source = torch_state_source
+        self._pub = self.create_publisher(ArcState, 'arc_state', qos.LATCHED)
+        self.create_service(SetBool, 'arc_enable', self._on_request)
+        if not driven:
+            self.create_subscription(TorchState, 'torch_state', self._on_torch, qos.STATE)
+            self.create_timer(1.0 / p['state_rate'], self.publish_state)
+        self.publish_state()
+
+    def _on_torch(self, msg: TorchState) -> None:
+        self._torch = (msg.s, msg.direction, msg.path_length, msg.moving)
+
+    def torch(self):
+        return self._torch_source() if self._torch_source is not None else self._torch
+
+    def refusal(self) -> str:
+        """Why arc on would be refused now, or '' if it would be accepted."""
+        if self.fault:
+            return 'fault active'
+        t = self.torch()
+        if t is None:
+            return 'no torch state received'
+        s, direction, length, moving = t
+        start = 0.0 if direction >= 0 else length
+        if moving or abs(s - start) > self.tolerance:
+            return 'torch not at a layer start (s=%.4f m, start %.4f m)' % (s, start)
+        return ''
+
+    def _on_request(self, request, response):
+        if request.data:
+            reason = self.refusal()
+            response.success = not reason
+            response.message = reason or 'arc on'
+            if reason:
+                self.get_logger().warn('arc on refused: ' + reason)
+                self.reason = reason
+            else:
+                self.arc_on, self.reason = True, ''
+        else:
+            self.arc_on = False
+            response.success, response.message = True, 'arc off'
+        self.publish_state()
+        return response
+
+    def arc_off(self, reason: str) -> None:
+        """Arc off from the cell itself (the robot reached the path end)."""
+        if self.arc_on:
+            self.arc_on, self.reason = False, reason
+            self.publish_state()
+
+    def publish_state(self, stamp=None) -> None:
+        m = ArcState()
+        m.header.stamp = stamp or self.get_clock().now().to_msg()
+        m.arc_on = self.arc_on
+        m.fault = self.fault
+        m.reason = self.reason
+        self._pub.publish(m)
+
+
+def main(args=None):
+    raise SystemExit(run_node(PowerSource, args))
+
+
+if __name__ == '__main__':
+    main()

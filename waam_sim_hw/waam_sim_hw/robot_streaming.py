@@ -1,0 +1,143 @@
+"""Robot streaming node (simulated): torch-speed setpoints in, torch state and joints out.
+
+Replaceable by a MotoROS2-based driver that speaks the same topics: it subscribes to
+`process_command` (torch speed setpoint, layer, direction) and `layer_plan` (where the next
+layer starts), and streams `torch_state` and `joint_states` at the robot feedback rate.
+Stand-alone it integrates its own kinematics on a timer; inside `cell_sim` the simulator
+drives it in lockstep with the process plant.
+"""
+import math
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from waam_common import qos
+from waam_common.node_main import run_node
+from waam_common.params import declare_all, Param
+from waam_interfaces.msg import LayerPlan, ProcessCommand, TorchState
+
+from waam_sim_hw.core.robot import RobotParams, SimRobot
+
+JOINT_NAMES = ['joint_1_s', 'joint_2_l', 'joint_3_u', 'joint_4_r', 'joint_5_b', 'joint_6_t']
+
+PARAMS = [
+    Param('feedback_rate', 250.0, 'Hz, rate of torch_state and joint_states', 1.0, 1000.0),
+    Param('path_length', 0.110, 'm, layer path length L (a layer plan overrides it)',
+          0.01, 2.0),
+    Param('max_speed', 0.05, 'm/s, fastest torch speed the robot accepts', 0.001, 0.5),
+    Param('acceleration', 0.5, 'm/s^2, acceleration limit along the path', 0.01, 20.0),
+    Param('tracking_time_constant', 0.05, 's, first-order speed tracking lag', 0.0, 1.0),
+    Param('runout_length', 0.018, 'm, travel past the path end (arc off) so the trailing '
+          'scanner covers the layer end', 0.0, 0.2),
+    Param('runout_speed', 0.01, 'm/s, torch speed of the run-out', 0.001, 0.1),
+    Param('frame_id', 'waam_base', 'frame of the streamed states'),
+]
+
+
+class RobotStreaming(Node):
+    """Streams the torch state of the simulated robot."""
+
+    def __init__(self, driven: bool = False, **kwargs):
+        super().__init__('robot_streaming', **kwargs)
+        p = declare_all(self, PARAMS)
+        self._frame = p['frame_id']
+        self.robot = SimRobot(RobotParams(
+            length=p['path_length'], max_speed=p['max_speed'], accel=p['acceleration'],
+            tracking_time_constant=p['tracking_time_constant']))
+        self.runout_length = p['runout_length']
+        self.runout_speed = p['runout_speed']
+        self.runout_left = 0.0
+        self.runout_done = 0.0
+        self.layer = 0
+        self.layer_active = False
+        self.rejected_commands = 0
+        self._state_pub = self.create_publisher(TorchState, 'torch_state', qos.STATE)
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', qos.SENSOR)
+        self._joint_msg = JointState(name=list(JOINT_NAMES))
+        self.period = 1.0 / p['feedback_rate']
+        if not driven:
+            self.create_subscription(ProcessCommand, 'process_command', self.on_command,
+                                     qos.CONTROL)
+            self.create_subscription(LayerPlan, 'layer_plan', self.on_plan, qos.LATCHED)
+            self.create_timer(self.period, self._tick)
+
+    def on_plan(self, msg: LayerPlan) -> None:
+        """Position the torch at the start of the planned layer (arc off)."""
+        if not msg.active:
+            self.layer_active = False
+            self.robot.set_speed(0.0)
+            return
+        if msg.path_length > 0.0:
+            self.robot.params.length = msg.path_length
+        self.layer = msg.layer
+        self.layer_active = True
+        self.runout_left = self.runout_done = 0.0
+        self.robot.start_layer(msg.layer, 1 if msg.direction >= 0 else -1)
+
+    def on_command(self, msg: ProcessCommand) -> None:
+        """Track the commanded torch speed while the command is for the current layer."""
+        v = msg.torch_speed
+        if not math.isfinite(v) or v < 0.0:
+            self.rejected_commands += 1
+            self.get_logger().warn('rejected torch speed %r, holding %.4f m/s'
+                                   % (v, self.robot.commanded_speed))
+            return
+        moving = self.layer_active and msg.arc_on and msg.layer == self.layer
+        self.robot.set_speed(min(v, self.robot.params.max_speed) if moving else 0.0)
+
+    @property
+    def in_runout(self) -> bool:
+        return self.runout_left > 0.0
+
+    @property
+    def s(self) -> float:
+        """Torch path position [m], past the path end during the run-out."""
+        return self.robot.s + self.robot.direction * self.runout_done
+
+    @property
+    def layer_finished(self) -> bool:
+        """True once the path end and the run-out after it have been reached."""
+        return self.robot.at_end and self.runout_left <= 0.0 and self.layer_active
+
+    def advance(self, dt: float) -> None:
+        if self.runout_left > 0.0:
+            ds = min(self.runout_speed * dt, self.runout_left)
+            self.runout_left -= ds
+            self.runout_done += ds
+            return
+        was_at_end = self.robot.at_end
+        self.robot.step(dt)
+        if self.robot.at_end and not was_at_end and self.layer_active:
+            self.robot.set_speed(0.0)
+            self.runout_left = self.runout_length
+
+    def publish_state(self, stamp) -> None:
+        r = self.robot
+        m = TorchState()
+        m.header.stamp = stamp
+        m.header.frame_id = self._frame
+        m.layer = self.layer
+        m.direction = r.direction
+        m.s = self.s
+        m.speed = self.runout_speed if self.in_runout else r.speed
+        m.commanded_speed = self.runout_speed if self.in_runout else r.commanded_speed
+        m.path_length = r.params.length
+        m.moving = m.speed > 1e-6
+        m.at_path_end = self.layer_finished
+        self._state_pub.publish(m)
+        j = self._joint_msg
+        j.header.stamp = stamp
+        j.header.frame_id = self._frame
+        j.position = [float(q) for q in r.joint_positions(r.s)]
+        self._joint_pub.publish(j)
+
+    def _tick(self) -> None:
+        self.advance(self.period)
+        self.publish_state(self.get_clock().now().to_msg())
+
+
+def main(args=None):
+    raise SystemExit(run_node(RobotStreaming, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,93 @@
+"""Wire-feed driver node (simulated): wire feed setpoints in at 10 Hz, applied feed out.
+
+Enforces the hardware bounds and the setpoint quantisation of the feeder and publishes,
+at each control-period boundary, the feed actually applied during the period that ended.
+Stand-alone it runs on a 10 Hz timer; inside `cell_sim` the simulator calls it at the
+period boundaries.
+"""
+import rclpy
+from rclpy.node import Node
+from waam_common import qos
+from waam_common.node_main import run_node
+from waam_common.params import declare_all, Param
+from waam_interfaces.msg import ArcState, ProcessCommand, WireFeedState
+
+from waam_sim_hw.core.feeder import apply_feed, FeederParams
+
+PARAMS = [
+    Param('min_rate', 0.0212, 'm/s, slowest wire feed the feeder applies', 0.0, 1.0),
+    Param('max_rate', 0.1058, 'm/s, fastest wire feed the feeder applies', 0.001, 1.0),
+    Param('quantisation_step', 0.0001, 'm/s, setpoint resolution (0: none)', 0.0, 0.01),
+    Param('control_rate', 10.0, 'Hz, rate of wire feed setpoints and reports', 1.0, 100.0),
+    Param('reject_commands', False, 'fault injection: ignore every command (hold)'),
+]
+
+
+class WireFeedDriver(Node):
+    """Applies wire feed setpoints within the hardware limits."""
+
+    def __init__(self, driven: bool = False, **kwargs):
+        super().__init__('wire_feed_driver', **kwargs)
+        p = declare_all(self, PARAMS)
+        if p['min_rate'] >= p['max_rate']:
+            from waam_common.params import ParameterError
+            raise ParameterError("parameter 'min_rate' (%r) must be below 'max_rate' (%r)"
+                                 % (p['min_rate'], p['max_rate']))
+        self.params = FeederParams(p['min_rate'], p['max_rate'], p['quantisation_step'])
+        self.reject = p['reject_commands']
+        self.commanded = 0.0
+        self.applied = 0.0
+        self.clipped = False
+        self.arc_on = False
+        self.layer = 0
+        self.period_index = 0
+        self._pub = self.create_publisher(WireFeedState, 'wire_feed_state', qos.CONTROL)
+        if not driven:
+            self.create_subscription(ProcessCommand, 'process_command', self.on_command,
+                                     qos.CONTROL)
+            self.create_subscription(ArcState, 'arc_state', self._on_arc, qos.LATCHED)
+            self.create_timer(1.0 / p['control_rate'], self._tick)
+
+    def on_command(self, msg: ProcessCommand) -> None:
+        if self.reject:
+            return
+        self.commanded = msg.wire_feed_rate
+        self.layer = msg.layer
+
+    def feed_for_period(self, arc_on: bool) -> float:
+        """The feed [m/s] applied from now until the next boundary."""
+        if arc_on:
+            self.applied, self.clipped = apply_feed(self.commanded, self.params)
+        else:
+            self.applied, self.clipped = 0.0, False
+        return self.applied
+
+    def publish_boundary(self, stamp, arc_on: bool, period: int) -> None:
+        """Report the feed applied in the period that ended at `stamp`; `period` starts now."""
+        m = WireFeedState()
+        m.header.stamp = stamp
+        m.layer = self.layer
+        m.period = period
+        m.commanded = float(self.commanded)
+        m.applied = float(self.applied)
+        m.clipped = bool(self.clipped)
+        m.arc_on = bool(arc_on)
+        self._pub.publish(m)
+
+    def _on_arc(self, msg: ArcState) -> None:
+        if msg.arc_on and not self.arc_on:
+            self.period_index = 0
+        self.arc_on = msg.arc_on
+
+    def _tick(self) -> None:
+        self.publish_boundary(self.get_clock().now().to_msg(), self.arc_on, self.period_index)
+        self.feed_for_period(self.arc_on)
+        self.period_index = self.period_index + 1 if self.arc_on else 0
+
+
+def main(args=None):
+    raise SystemExit(run_node(WireFeedDriver, args))
+
+
+if __name__ == '__main__':
+    main()
