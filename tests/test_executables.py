@@ -1,0 +1,62 @@
+"""Every executable starts with its installed YAML, reaches its ready state, and exits with
+status 0 on SIGINT within 5 s; a bad parameter stops it at start-up naming the parameter."""
+import os
+import sys
+
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, 'helpers'))
+from procs import Proc  # noqa: E402
+from test_workspace import console_scripts, PY_PACKAGES  # noqa: E402
+
+from conftest import next_domain_id  # noqa: E402
+
+# Parameter files of each executable (cell_sim also loads those of the nodes it composes).
+EXTRA = {'cell_sim': ['waam_sim_hw:robot_streaming.yaml', 'waam_sim_hw:wire_feed_driver.yaml',
+                      'waam_sim_hw:power_source.yaml', 'waam_scanner:line_scanner.yaml']}
+
+
+def _command(pkg, exe, extra_args=()):
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+    cmd = [os.path.join(get_package_prefix(pkg), 'lib', pkg, exe), '--ros-args']
+    for ref in ['%s:%s.yaml' % (pkg, exe)] + EXTRA.get(exe, []):
+        p, name = ref.split(':')
+        path = os.path.join(get_package_share_directory(p), 'config', name)
+        if os.path.exists(path):
+            cmd += ['--params-file', path]
+    return cmd + list(extra_args)
+
+
+EXECUTABLES = sorted((pkg, exe) for pkg in PY_PACKAGES for exe, _ in console_scripts(pkg))
+
+
+@pytest.mark.parametrize('pkg,exe', EXECUTABLES, ids=[e for _, e in EXECUTABLES])
+def test_starts_ready_and_stops_on_sigint(pkg, exe, tmp_path):
+    proc = Proc(_command(pkg, exe, ['-p', 'use_sim_time:=false']), next_domain_id(),
+                str(tmp_path / (exe + '.log')))
+    try:
+        assert proc.wait_for('ready', 60.0), proc.output()
+    finally:
+        status = proc.interrupt(timeout=5.0)
+    assert status == 0, 'exit status %r\n%s' % (status, proc.output())
+
+
+BAD = [
+    ('waam_sim_hw', 'wire_feed_driver', 'max_rate:=5.0', 'max_rate', 'out of range'),
+    ('waam_controller', 'geometry_controller', 'strategy:=pid', 'strategy', 'not allowed'),
+    ('waam_controller', 'build_sequencer', 'dwell:=fast', 'dwell', 'wrong type'),
+    ('waam_scanner', 'profile_processor', 'no_such_key:=1', 'no_such_key', 'unknown'),
+]
+
+
+@pytest.mark.parametrize('pkg,exe,arg,name,why', BAD, ids=[b[2] for b in BAD])
+def test_bad_parameter_stops_node_naming_it(pkg, exe, arg, name, why, tmp_path):
+    proc = Proc(_command(pkg, exe, ['-p', arg]), next_domain_id(), str(tmp_path / 'bad.log'))
+    try:
+        proc.proc.wait(timeout=60.0)
+    finally:
+        proc.close()
+    out = proc.output()
+    assert proc.proc.returncode == 2, out
+    assert name in out and why in out and 'allowed' in out, out

@@ -1,0 +1,10 @@
+# Parameters of the bag_recorder node (ros__parameters; SI units). Loaded with
+# --params-file; every key is declared with its range by the node.
+bag_recorder:
+  ros__parameters:
+    use_sim_time: true
+    bag_path: ''  # folder of the new bag (must not exist); "": recorder idle
+    storage: 'sqlite3'  # rosbag2 storage
+    topics: ['']  # topics to record ([""]: every topic of the graph)
+    discovery_period: 0.5  # s (wall) between looks for new topics
+    checkpoint_period: 1.0  # s (wall) between commits (sqlite3)

@@ -1,0 +1,108 @@
+"""Bag recorder: every topic of the graph into a rosbag2 bag (rosbags), crash-tolerant.
+
+Discovers topics as they appear (all of them, or the `topics` list), subscribes to each with
+the reliability and durability its publishers offer (as rosbag2 does), and writes the
+serialized messages unchanged with the message definitions embedded, stamped with the
+receive time on the node clock (sim time in simulation). With sqlite3 storage it commits
+and rewrites metadata.yaml every `checkpoint_period`, so a SIGKILL loses at most that.
+"""
+import importlib
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from waam_common.node_main import run_node
+from waam_common.params import declare_all, Param, ParameterError
+
+from waam_controller.bags.typestore import waam_typestore
+from waam_controller.bags.writer import BagWriter, STORAGES
+
+SKIP = ('/rosout', '/parameter_events')
+
+PARAMS = [
+    Param('bag_path', '', 'folder of the new bag (must not exist); "": recorder idle'),
+    Param('storage', 'sqlite3', 'rosbag2 storage', choices=tuple(STORAGES)),
+    Param('topics', [''], 'topics to record ([""]: every topic of the graph)'),
+    Param('discovery_period', 0.5, 's (wall) between looks for new topics', 0.05, 60.0),
+    Param('checkpoint_period', 1.0, 's (wall) between commits (sqlite3)', 0.05, 60.0),
+]
+
+
+def message_class(type_name: str):
+    """'pkg/msg/Name' -> the generated Python class."""
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module('%s.%s' % (pkg, kind)), name)
+
+
+class BagRecorder(Node):
+    """Records the graph's topics."""
+
+    def __init__(self, **kwargs):
+        super().__init__('bag_recorder', **kwargs)
+        p = declare_all(self, PARAMS)
+        self.only = {t for t in p['topics'] if t}
+        self.writer = None
+        self._subs = {}
+        self.skipped = set()
+        if p['bag_path']:
+            try:
+                self.writer = BagWriter(p['bag_path'], waam_typestore(), p['storage'],
+                                        p['checkpoint_period'])
+            except Exception as err:  # an existing folder, no permission, ...
+                raise ParameterError("parameter 'bag_path': cannot create bag %r (%s)"
+                                     % (p['bag_path'], err))
+            self.create_timer(p['discovery_period'], self._discover,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._discover()
+
+    def _wanted(self, topic: str) -> bool:
+        if topic in SKIP or '/_action/' in topic or topic.startswith('/_'):
+            return False
+        return not self.only or topic in self.only or topic.lstrip('/') in self.only
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self.skipped or not self._wanted(topic):
+                continue
+            type_name = types[0]
+            try:
+                cls = message_class(type_name)
+                self.writer.connection(topic, type_name)
+            except Exception as err:
+                self.skipped.add(topic)
+                self.get_logger().warn('not recording %s (%s): %s' % (topic, type_name, err))
+                continue
+            self._subs[topic] = self.create_subscription(
+                cls, topic, lambda data, t=topic, n=type_name: self._write(t, n, data),
+                self._qos_for(topic), raw=True)
+
+    def _qos_for(self, topic: str) -> QoSProfile:
+        infos = self.get_publishers_info_by_topic(topic)
+        reliable = infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                                 for i in infos)
+        latched = infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                for i in infos)
+        return QoSProfile(depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE if reliable
+                          else ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                          else DurabilityPolicy.VOLATILE)
+
+    def _write(self, topic: str, type_name: str, data: bytes) -> None:
+        self.writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
+
+    def destroy_node(self):
+        if self.writer is not None:
+            self.writer.close()
+            self.get_logger().info('bag closed: %d messages in %s'
+                                   % (self.writer.count, self.writer.path))
+            self.writer = None
+        return super().destroy_node()
+
+
+def main(args=None):
+    raise SystemExit(run_node(BagRecorder, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,135 @@
+"""Regularised adaptive fine-tuning with hold-out acceptance."""
+
+from pathlib import Path
+import sys
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+from waam_model.core import (compute_normalisation, finetune, holdout_masks,  # noqa: E402
+                             make_model, make_synthetic, regularisation_distance, Sequence,
+                             train)
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope='module')
+def pretrained():
+    seqs = make_synthetic(12, 100, seed=0)
+    m = make_model('rnn', 8, compute_normalisation(seqs), seed=0)
+    train(m, seqs, epochs=150, lr=1e-2, progress=False)
+    return m
+
+
+@pytest.fixture(scope='module')
+def drifted_layer():
+    # the process has drifted: 15 % more deposit than in the offline data
+    return make_synthetic(1, 150, seed=5, gain=1.15)
+
+
+def _params(m):
+    return [p.detach().clone() for p in m.parameters()]
+
+
+def test_finetune_improves_and_is_accepted(pretrained, drifted_layer):
+    before = _params(pretrained)
+    res = finetune(pretrained, drifted_layer)
+    print(f'\nfinetune: {res.reason}, {res.seconds:.3f} s, distance {res.distance:.3f}')
+    assert res.accepted and res.model_new is not pretrained
+    assert res.err_new < 0.5 * res.err_old
+    assert res.fit_mse[-1] < 0.3 * res.fit_mse[0] and res.loss[-1] < res.loss[0]
+    assert res.n_holdout > 0 and res.n_fit > 2 * res.n_holdout
+    # the old model is untouched
+    assert all(torch.equal(a, b) for a, b in zip(before, _params(pretrained)))
+    assert res.distance == pytest.approx(regularisation_distance(res.model_new, pretrained))
+
+
+def test_regulariser_shrinks_distance(pretrained, drifted_layer):
+    dists = [finetune(pretrained, drifted_layer, lam=lam, epochs=60).distance
+             for lam in (0.0, 1e-3, 1e-1, 10.0)]
+    print('\ndistance vs lam:', ['%.4f' % d for d in dists])
+    assert all(b <= a for a, b in zip(dists, dists[1:])), dists
+    assert dists[-1] < 0.5 * dists[0]
+
+
+def test_bad_update_is_rejected(pretrained, drifted_layer):
+    q = drifted_layer[0]
+    n_fit = int(holdout_masks([q], 0.25, len(q))[0].sum())
+    y = q.y.copy()
+    y[:n_fit] = 1.6 * y[:n_fit][::-1]  # mislabelled fit part, clean hold-out
+    bad = Sequence(q.build, q.layer, q.direction, q.s, q.u, y)
+    before = _params(pretrained)
+    res = finetune(pretrained, [bad])
+    assert not res.accepted and res.model_new is pretrained
+    assert res.err_new > res.err_old and 'rejected' in res.reason
+    assert res.candidate is not None and res.candidate is not pretrained
+    assert all(torch.equal(a, b) for a, b in zip(before, _params(pretrained)))
+
+
+def test_holdout_outputs_do_not_leak(pretrained, drifted_layer):
+    q = drifted_layer[0]
+    y = q.y.copy()
+    y[-10:] *= 3.0  # change only held-out outputs
+    other = Sequence(q.build, q.layer, q.direction, q.s, q.u, y)
+    a = finetune(pretrained, [q], epochs=20)
+    b = finetune(pretrained, [other], epochs=20)
+    assert a.loss == b.loss and a.distance == b.distance
+    assert a.err_old != b.err_old
+
+
+def test_holdout_masks_tail():
+    seqs = make_synthetic(3, 40)
+    seqs.append(Sequence('x', 9, 1, [0.0], [[0.008, 0.07]], [[0.001, 0.005]]))
+    fit, hold = holdout_masks(seqs, 0.25, 40)
+    assert not np.any(fit & hold)
+    assert fit[0, :30].all() and hold[0, 30:].all() and not hold[0, :30].any()
+    assert fit[3, 0, 0] and not hold[3].any() and not fit[3, 1:].any()
+
+
+def test_finetune_speed_size16_rnn():
+    seqs = make_synthetic(4, 150, seed=1)
+    m = make_model('rnn', 16, compute_normalisation(seqs), seed=0)
+    finetune(m, seqs[:1], epochs=5)  # warm-up of the autograd path
+    res = finetune(m, seqs[1:2])
+    print(f'\nfinetune size-16 RNN, 150 samples, {len(res.loss)} epochs: {res.seconds:.3f} s')
+    assert len(res.loss) == 100
+    assert res.seconds < 2.0
+
+
+def test_regularisation_distance():
+    a = make_model('gru', 3, seed=0)
+    b = make_model('gru', 3, seed=0)
+    assert regularisation_distance(a, b) == 0.0
+    with torch.no_grad():
+        b.out.bias.add_(torch.tensor([3.0, 4.0]))
+    assert regularisation_distance(a, b) == pytest.approx(5.0)
+    with pytest.raises(ValueError):
+        regularisation_distance(a, make_model('rnn', 3))
+
+
+def test_argument_checks(pretrained, drifted_layer):
+    with pytest.raises(ValueError):
+        finetune(pretrained, [])
+    with pytest.raises(ValueError):
+        finetune(pretrained, drifted_layer, holdout_frac=1.0)
+    with pytest.raises(ValueError):
+        finetune(pretrained, drifted_layer, lam=-1.0)
+
+
+def test_accepted_update_round_trips_as_new_version(tmp_path, pretrained, drifted_layer):
+    from waam_model.core import fingerprint, load_model, OnlinePredictor, save_model
+    res = finetune(pretrained, drifted_layer)
+    assert res.accepted
+    save_model(pretrained, tmp_path / 'v1', {'version': 1})
+    save_model(res.model_new, tmp_path / 'v2',
+               {'version': 2, 'parent_version': 1, 'data_fingerprint': fingerprint(drifted_layer),
+                'metrics': {'holdout_mse_old': res.err_old, 'holdout_mse_new': res.err_new}})
+    m2, meta = load_model(tmp_path / 'v2')
+    assert meta['parent_version'] == 1 and meta['metrics']['holdout_mse_new'] == res.err_new
+    u = drifted_layer[0].u
+    y_a = OnlinePredictor.from_model(m2).simulate(u)
+    y_b = OnlinePredictor.from_model(res.model_new).simulate(u)
+    assert np.array_equal(y_a, y_b)

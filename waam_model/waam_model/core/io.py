@@ -1,0 +1,199 @@
+"""Model files: ``<stem>.pt`` (state_dict only) + ``<stem>.json`` (metadata).
+
+The weights are written with ``torch.save(state_dict)`` and read back **only** with
+``torch.load(..., weights_only=True)``, which refuses pickles that reference anything but
+tensors and plain containers, so a file carrying code is rejected instead of executed. Before
+unpickling, the SHA-256 of the ``.pt`` bytes is checked against the metadata; after it, the
+state_dict keys and shapes are checked against a model built from the metadata.
+
+Metadata keys written by :func:`save_model` (user-supplied keys are kept as well)::
+
+    format_version  int, FORMAT_VERSION
+    structure       'rnn' | 'lstm' | 'gru' | 'narx'
+    size            hidden size / NARX history length
+    narx_hidden     NARX hidden width
+    normalisation   {u_mean, u_std (m/s), y_mean, y_std (m)}
+    data_fingerprint  sha256 of the training data (dataset.fingerprint) or None
+    metrics         dict, e.g. training.evaluate() output
+    version         int (default 1), parent_version int or None
+    created         ISO 8601 UTC time stamp
+    weights_sha256  sha256 hex of the .pt file
+"""
+
+import datetime
+import hashlib
+import io as _io
+import json
+import math
+import os
+from pathlib import Path
+from typing import Tuple, Union
+
+import numpy as np
+import torch
+
+from .models import make_model, ProcessModel, STRUCTURES
+
+FORMAT_VERSION = 1
+
+PathLike = Union[str, os.PathLike]
+
+
+class ModelFileError(Exception):
+    """A model file is missing, corrupt, inconsistent with its metadata, or unsafe."""
+
+
+def model_paths(path: PathLike) -> Tuple[Path, Path]:
+    """``(<stem>.pt, <stem>.json)`` for a stem or either file name."""
+    p = Path(path)
+    stem = p.with_suffix('') if p.suffix in ('.pt', '.json') else p
+    return stem.with_name(stem.name + '.pt'), stem.with_name(stem.name + '.json')
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if torch.is_tensor(x):
+        return _jsonable(x.detach().cpu().tolist())
+    return x
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + '.tmp')
+    with open(tmp, 'wb') as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def save_model(model: ProcessModel, path_stem: PathLike, metadata: dict = None) -> Path:
+    """Write ``<stem>.pt`` and ``<stem>.json`` and return the ``.pt`` path.
+
+    ``metadata`` may carry ``version``, ``parent_version``, ``data_fingerprint``, ``metrics``,
+    ``created`` and any further JSON-able keys; the model description, normalisation, format
+    version and weights hash are always filled in from ``model``. Both files are replaced
+    atomically, the weights first, so a reader never sees metadata without its weights.
+    """
+    metadata = dict(metadata or {})
+    pt, js = model_paths(path_stem)
+    pt.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    buf = _io.BytesIO()
+    torch.save(state, buf)
+    data = buf.getvalue()
+    version = metadata.get('version', 1)
+    if isinstance(version, bool) or not isinstance(version, (int, np.integer)):
+        raise ValueError(f'metadata version must be an int, got {version!r}')
+    parent = metadata.get('parent_version')
+    if parent is not None and (isinstance(parent, bool)
+                               or not isinstance(parent, (int, np.integer))):
+        raise ValueError(f'metadata parent_version must be an int or None, got {parent!r}')
+    meta = dict(metadata)
+    meta.update({
+        'format_version': FORMAT_VERSION,
+        'structure': model.structure,
+        'size': model.size,
+        'narx_hidden': model.narx_hidden,
+        'normalisation': model.normalisation(),
+        'data_fingerprint': metadata.get('data_fingerprint'),
+        'metrics': metadata.get('metrics', {}),
+        'version': int(version),
+        'parent_version': None if parent is None else int(parent),
+        'created': metadata.get('created') or datetime.datetime.now(
+            datetime.timezone.utc).isoformat(timespec='seconds'),
+        'weights_sha256': hashlib.sha256(data).hexdigest(),
+    })
+    text = json.dumps(_jsonable(meta), indent=2, sort_keys=True, allow_nan=False)
+    _atomic_write(pt, data)
+    _atomic_write(js, text.encode('utf-8'))
+    return pt
+
+
+def read_metadata(path: PathLike) -> dict:
+    """Read and minimally validate the ``.json`` metadata of a model file."""
+    _, js = model_paths(path)
+    if not js.is_file():
+        raise ModelFileError(f'model metadata {js} does not exist')
+    try:
+        meta = json.loads(js.read_text())
+    except (OSError, ValueError) as exc:
+        raise ModelFileError(f'model metadata {js} is unreadable: {exc}') from exc
+    if not isinstance(meta, dict):
+        raise ModelFileError(f'model metadata {js} is not a JSON object')
+    if meta.get('format_version') != FORMAT_VERSION:
+        raise ModelFileError(f'{js}: unsupported format_version {meta.get("format_version")!r} '
+                             f'(expected {FORMAT_VERSION})')
+    for key in ('structure', 'size', 'normalisation', 'weights_sha256'):
+        if key not in meta:
+            raise ModelFileError(f'{js}: metadata lacks {key!r}')
+    if meta['structure'] not in STRUCTURES:
+        raise ModelFileError(f'{js}: unknown structure {meta["structure"]!r}')
+    return meta
+
+
+def load_model(path: PathLike) -> Tuple[ProcessModel, dict]:
+    """Load a model saved by :func:`save_model` (``path``: stem, ``.pt`` or ``.json``).
+
+    Returns ``(model, metadata)`` with the model on the CPU in eval mode.
+
+    Raises:
+        ModelFileError: missing files, SHA-256 mismatch, unreadable or unsafe pickle (anything
+            ``torch.load(weights_only=True)`` refuses), or weights whose keys, shapes or
+            normalisation do not match the metadata.
+    """
+    pt, js = model_paths(path)
+    meta = read_metadata(path)
+    if not pt.is_file():
+        raise ModelFileError(f'model weights {pt} do not exist')
+    try:
+        data = pt.read_bytes()
+    except OSError as exc:
+        raise ModelFileError(f'model weights {pt} are unreadable: {exc}') from exc
+    sha = hashlib.sha256(data).hexdigest()
+    if sha != meta['weights_sha256']:
+        raise ModelFileError(f'{pt}: SHA-256 {sha[:12]}... does not match the metadata '
+                             f'({str(meta["weights_sha256"])[:12]}...): corrupt or replaced file')
+    try:
+        state = torch.load(_io.BytesIO(data), map_location='cpu', weights_only=True)
+    except Exception as exc:  # noqa: B902 - any unpickling failure means "refuse"
+        raise ModelFileError(f'{pt}: refused to load weights (not a plain state_dict or '
+                             f'corrupt): {type(exc).__name__}: {exc}') from exc
+    if not isinstance(state, dict) or not all(
+            isinstance(k, str) and torch.is_tensor(v) for k, v in state.items()):
+        raise ModelFileError(f'{pt}: content is not a state_dict of tensors')
+    try:
+        model = make_model(meta['structure'], int(meta['size']), norm=meta['normalisation'],
+                           narx_hidden=int(meta.get('narx_hidden', 32)))
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f'{js}: invalid model description: {exc}') from exc
+    expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    got = {k: tuple(v.shape) for k, v in state.items()}
+    if set(expected) != set(got):
+        missing = sorted(set(expected) - set(got))
+        extra = sorted(set(got) - set(expected))
+        raise ModelFileError(f'{pt}: state_dict keys do not match a {meta["structure"]} of size '
+                             f'{meta["size"]} (missing {missing}, unexpected {extra})')
+    bad = [k for k in expected if expected[k] != got[k]]
+    if bad:
+        raise ModelFileError(f'{pt}: tensor shapes do not match the metadata: ' + ', '.join(
+            f'{k} {got[k]} != {expected[k]}' for k in bad))
+    if not all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point()):
+        raise ModelFileError(f'{pt}: weights contain NaN or Inf')
+    model.load_state_dict(state, strict=True)
+    norm_file = model.normalisation()
+    for key, val in norm_file.items():
+        if not np.allclose(val, meta['normalisation'][key], rtol=1e-6, atol=0.0):
+            raise ModelFileError(f'{pt}: normalisation {key} in the weights {val} differs from '
+                                 f'the metadata {meta["normalisation"][key]}')
+    model.eval()
+    return model, meta
