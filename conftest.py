@@ -28,3 +28,57 @@ def ros_context(domain_id):
     rclpy.init(context=ctx, domain_id=domain_id)
     yield ctx
     rclpy.try_shutdown(context=ctx)
+
+
+class RosHarness:
+    """Nodes under test and fake publishers in one executor on a context of its own."""
+
+    def __init__(self, ctx):
+        import rclpy
+        self.rclpy = rclpy
+        self.ctx = ctx
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        self.nodes = []
+
+    def add(self, node):
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def make(self, cls, params=None, **kwargs):
+        """Instantiate the real node class with parameter overrides {name: value}."""
+        from rclpy.parameter import Parameter
+        overrides = [Parameter(k, value=v) for k, v in (params or {}).items()]
+        return self.add(cls(context=self.ctx, parameter_overrides=overrides, **kwargs))
+
+    def fake(self, name='fake_io'):
+        from rclpy.node import Node
+        return self.add(Node(name, context=self.ctx))
+
+    def spin_until(self, predicate, timeout=10.0):
+        import time
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    def spin_for(self, seconds):
+        import time
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self):
+        for node in self.nodes:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def ros(ros_context):
+    h = RosHarness(ros_context)
+    yield h
+    h.close()

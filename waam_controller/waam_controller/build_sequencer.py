@@ -9,6 +9,7 @@ the layer (`layer_record`), give feedback, and wait the inter-layer time on the 
 wait and waits until the prediction node runs the new version. Cancel turns the arc off at
 once and deactivates the plan.
 """
+import math
 import threading
 import time
 import uuid
@@ -48,6 +49,8 @@ PARAMS = [
           1.0, 86400.0),
     Param('service_timeout', 60.0, 's (wall), longest wait for a service answer', 0.1, 3600.0),
     Param('finetune_layers', 1, 'layers the fine-tuning uses', 1, 100),
+    Param('control_rate', 10.0, 'Hz, control periods per second (layer starts on a '
+          'period boundary)', 1.0, 100.0),
 ]
 
 
@@ -186,6 +189,7 @@ class BuildSequencer(Node):
         grid[-1] = length
         prev = PreviousLayer.substrate()
         result = BuildPart.Result()
+        start_time = self._period_ceil(self.now() + 0.5)
         stats = []
         self.get_logger().info('build %s: %d layers, strategy %s' % (build_id, n_layers, strategy))
         for i in range(n_layers):
@@ -198,6 +202,7 @@ class BuildSequencer(Node):
             plan.target_height = planner.target_height(i, grid).tolist()
             prev_h = prev.at(grid) if not prev.empty else planner.target_height(i - 1, grid)
             plan.previous_height = [float(v) for v in prev_h]
+            plan.start_time = start_time
             plan.active = True
             with self._lock:
                 self._layer = i
@@ -208,6 +213,8 @@ class BuildSequencer(Node):
             ready = self._wait(lambda: self.torch is not None and self.torch.layer == i
                                and abs(self.torch.s - start) < 1e-4 and not self.torch.moving,
                                p['service_timeout'], goal_handle)
+            ready = ready and self._wait(lambda: self.now() >= start_time, p['layer_timeout'],
+                                         goal_handle)
             answer = self._arc(True) if ready else None
             if answer is None or not answer.success:
                 why = ('torch did not reach the layer start' if not ready else
@@ -239,8 +246,7 @@ class BuildSequencer(Node):
             goal_handle.publish_feedback(fb)
             if strategy == 'rnn_adaptive' and i + 1 < n_layers:
                 self._fine_tune(i)
-            self._wait(lambda: self.now() >= t_off + dwell, p['layer_timeout'] + dwell,
-                       goal_handle)
+            start_time = self._period_ceil(t_off + dwell)
             if goal_handle.is_cancel_requested:
                 self._deactivate()
                 goal_handle.canceled()
@@ -248,6 +254,11 @@ class BuildSequencer(Node):
         self._deactivate()
         goal_handle.succeed()
         return self._finish(result, stats, n_layers, True, 'built %d layers' % n_layers)
+
+    def _period_ceil(self, t: float) -> float:
+        """The first control-period boundary at or after t (s)."""
+        period = 1.0 / self.p['control_rate']
+        return math.ceil(t / period - 1e-9) * period
 
     def _fine_tune(self, layer: int) -> None:
         self._pause(True)
@@ -337,7 +348,8 @@ def to_msg(st) -> LayerStats:
 
 
 def main(args=None):
-    raise SystemExit(run_node(BuildSequencer, args, executor=MultiThreadedExecutor(4)))
+    raise SystemExit(run_node(BuildSequencer, args,
+                            executor_factory=lambda: MultiThreadedExecutor(4)))
 
 
 if __name__ == '__main__':

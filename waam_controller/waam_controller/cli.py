@@ -39,7 +39,7 @@ def _run_dir(args, kind: str) -> str:
 
 
 def _overrides(args) -> dict:
-    o = {'cell_sim': {'seed': str(args.seed), 'real_time_factor': str(args.real_time_factor)}}
+    o = {'cell_sim': {'seed': args.seed, 'real_time_factor': args.real_time_factor}}
     if getattr(args, 'model', None):
         o['rnn_prediction'] = {'model_path': args.model}
         o['model_adapter'] = {'model_path': args.model}
@@ -240,7 +240,11 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = make_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except RuntimeError as err:
+        print('waam %s: %s' % (args.job, err), file=sys.stderr)
+        return 1
 
 
 if __name__ == '__main__':

@@ -78,7 +78,16 @@ class GeometryController(Node):
         except ValueError as err:
             raise ParameterError(str(err))
         self.default_strategy = p['strategy']
-        self.loglog = LogLogModel.load(resolve(p['loglog_path'], DEFAULT_LOGLOG))
+        path = resolve(p['loglog_path'], DEFAULT_LOGLOG)
+        try:
+            self.loglog = LogLogModel.load(path)
+        except (OSError, ValueError) as err:
+            if p['fallback'] == 'loglog' or p['strategy'] == 'loglog':
+                raise ParameterError("parameter 'loglog_path': cannot load %r (%s)"
+                                     % (path, err))
+            self.get_logger().error('log-log model not loaded (%s): the loglog strategy '
+                                    'is unavailable' % err)
+            self.loglog = None
         self.timeout = p['prediction_timeout']
         self.period = 1.0 / p['control_rate']
         self.period_ns = int(round(1e9 * self.period))
@@ -118,6 +127,9 @@ class GeometryController(Node):
         self.target_s = np.asarray(msg.s, dtype=float)
         self.target_h = np.asarray(msg.target_height, dtype=float)
         self.width_target = msg.target_width if msg.target_width > 0.0 else self.config.target[1]
+        if name == 'loglog' and self.loglog is None:
+            self.get_logger().error('loglog strategy without a log-log model: holding u*')
+            name = 'baseline'
         self.strategy = make_strategy(name, self.config, loglog=self.loglog)
         self.strategy.reset_layer(self.config.u_nominal)
         self.last_command = None

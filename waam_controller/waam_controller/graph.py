@@ -61,13 +61,21 @@ def config_path(ref: str, override_dir: Optional[str] = None) -> str:
     return os.path.join(get_package_share_directory(package), 'config', name)
 
 
+def write_overrides(path: str, node: str, values: Dict[str, object]) -> str:
+    """Write a one-node parameter file (a later --params-file wins over the defaults)."""
+    import yaml
+    with open(path, 'w') as f:
+        yaml.safe_dump({node: {'ros__parameters': dict(values)}}, f)
+    return path
+
+
 def command(spec: NodeSpec, override_dir: Optional[str] = None,
-            overrides: Optional[Dict[str, str]] = None) -> List[str]:
+            override_files: Optional[List[str]] = None) -> List[str]:
     cmd = [executable_path(spec.package, spec.executable), '--ros-args']
     for ref in spec.params:
         cmd += ['--params-file', config_path(ref, override_dir)]
-    for key, value in (overrides or {}).items():
-        cmd += ['-p', '%s:=%s' % (key, value)]
+    for path in override_files or []:
+        cmd += ['--params-file', path]
     return cmd + list(spec.extra)
 
 
@@ -76,7 +84,8 @@ class Graph:
 
     def __init__(self, specs: List[NodeSpec], log_dir: str, env: Optional[dict] = None,
                  override_dir: Optional[str] = None,
-                 overrides: Optional[Dict[str, Dict[str, str]]] = None):
+                 overrides: Optional[Dict[str, Dict[str, object]]] = None):
+        """`overrides`: {node name: {parameter: value}}, applied over the YAML files."""
         self.specs = specs
         self.log_dir = log_dir
         self.env = dict(os.environ if env is None else env)
@@ -90,9 +99,12 @@ class Graph:
 
     def start(self) -> None:
         for spec in self.specs:
+            files = [write_overrides(os.path.join(self.log_dir, '%s.params.yaml' % node), node,
+                                     self.overrides[node])
+                     for node in NODE_NAMES.get(spec.name, [spec.name]) if node in self.overrides]
             log = open(self.log_path(spec.name), 'w')
             self.procs[spec.name] = subprocess.Popen(
-                command(spec, self.override_dir, self.overrides.get(spec.name)),
+                command(spec, self.override_dir, files),
                 stdout=log, stderr=subprocess.STDOUT, env=self.env,
                 start_new_session=True)
             log.close()

@@ -11,4 +11,6 @@ float64 target_width          # m, w*
 float64[] s                   # m, grid of absolute path positions for the two arrays below
 float64[] target_height       # m, h^(i)*(s): target total height after this layer
 float64[] previous_height     # m, h^(i-1)(s): measured height after the previous layer
+float64 start_time            # s, clock time at which the layer is to start (arc on); a
+                              # simulator does not run its clock past it before arc on
 bool active                   # false: build finished or aborted, controller goes idle

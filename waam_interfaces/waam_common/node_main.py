@@ -7,7 +7,7 @@ from rclpy.executors import ExternalShutdownException
 from waam_common.params import ParameterError
 
 
-def run_node(factory, args=None, executor=None) -> int:
+def run_node(factory, args=None, executor_factory=None) -> int:
     """Create the node with `factory()`, spin it, and return the process exit status.
 
     A ParameterError (bad YAML or command-line value) stops the node before it spins, with
@@ -18,9 +18,10 @@ def run_node(factory, args=None, executor=None) -> int:
     try:
         node = factory()
         node.get_logger().info('ready')
-        if executor is None:
+        if executor_factory is None:
             rclpy.spin(node)
         else:
+            executor = executor_factory()
             executor.add_node(node)
             executor.spin()
     except ParameterError as err:
@@ -28,6 +29,11 @@ def run_node(factory, args=None, executor=None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A message taken while SIGINT shuts the context down fails to convert; only a
+        # failure while the context is still up is a real error.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -20,7 +20,7 @@ from waam_interfaces.srv import FineTune
 
 from waam_model.conversions import record_to_sequence
 from waam_model.core.finetune import finetune
-from waam_model.core.io import load_model, save_model
+from waam_model.core.io import load_model, ModelFileError, save_model
 from waam_model.defaults import DEFAULT_RNN, resolve
 from waam_model.rnn_prediction import model_info
 
@@ -47,10 +47,13 @@ class ModelAdapter(Node):
         self.p = declare_all(self, PARAMS)
         torch.set_num_threads(self.p['threads'])
         path = resolve(self.p['model_path'], DEFAULT_RNN)
-        self.model, self.meta = load_model(path)
-        self.path = path
+        self.model, self.meta, self.versions = None, {}, []
+        try:
+            self.model, self.meta = load_model(path)
+            self.versions = [(int(self.meta.get('version', 1)), path)]
+        except ModelFileError as err:
+            self.get_logger().error('no model to fine-tune, fine_tune will refuse: %s' % err)
         self.records = {}
-        self.versions = [(int(self.meta.get('version', 1)), path)]
         self._pub = self.create_publisher(ModelInfo, 'model_update', qos.LATCHED)
         self.create_subscription(LayerRecord, 'layer_record', self._on_record, qos.RECORD)
         self.create_service(FineTune, 'fine_tune', self._on_fine_tune)
@@ -65,6 +68,9 @@ class ModelAdapter(Node):
         response.previous_version = response.version = version
         n = request.n_layers or self.p['n_layers']
         layers = sorted(k for k in self.records if k <= request.layer)[-n:]
+        if self.model is None:
+            response.accepted, response.message = False, 'no model loaded'
+            return response
         if request.layer not in self.records:
             response.accepted = False
             response.message = 'no layer record for layer %d' % request.layer

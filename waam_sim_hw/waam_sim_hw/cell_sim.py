@@ -51,6 +51,8 @@ PARAMS = [
     Param('lockstep', True, 'advance a control period only once its command arrived'),
     Param('lockstep_timeout', 2.0, 's (wall), how long to wait for a command', 0.001, 60.0),
     Param('temperature_rate', 10.0, 'Hz, rate of the temperature proxy', 0.1, 250.0),
+    Param('idle_report_rate', 1.0, 'Hz, torch, feed and arc reports between layers '
+          '(/clock keeps the control rate)', 0.1, 100.0),
 ]
 
 
@@ -89,6 +91,7 @@ class CellSim(Node):
         self.lockstep = p['lockstep']
         self.timeout = p['lockstep_timeout']
         self.temp_every = max(1, int(round(p['control_rate'] / p['temperature_rate'])))
+        self.idle_report_every = max(1, int(round(p['control_rate'] / p['idle_report_rate'])))
 
         self.robot = RobotStreaming(driven=True)
         self.feeder = WireFeedDriver(driven=True)
@@ -108,6 +111,7 @@ class CellSim(Node):
         self._wait_since = None
         self._wall0 = time.monotonic()
         self._arc = False
+        self._hold_ns = None            # do not pass this time before arc on (layer start)
 
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK)
         self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy', qos.CONTROL)
@@ -136,6 +140,10 @@ class CellSim(Node):
         self.robot.on_plan(msg)
         if msg.active:
             self.plant.start_layer(msg.layer, 1 if msg.direction >= 0 else -1)
+            start = int(round(msg.start_time * 1e9))
+            self._hold_ns = start if start > self.k * self.period_ns else None
+        else:
+            self._hold_ns = None
 
     def _on_pause(self, request, response):
         self.paused = bool(request.data)
@@ -153,6 +161,11 @@ class CellSim(Node):
             if self.rtf > 0.0 and not self.power.arc_on:
                 if self.k * self.period_ns * 1e-9 > self.rtf * (time.monotonic() - self._wall0):
                     return
+            if self._hold_ns is not None and not self.power.arc_on:
+                if self.k * self.period_ns >= self._hold_ns:
+                    return  # the layer is due to start: the clock waits for arc on
+            elif self._hold_ns is not None:
+                self._hold_ns = None
             if not self._boundary_done:
                 self._begin_period()
             if self.power.arc_on and self.lockstep:
@@ -182,8 +195,9 @@ class CellSim(Node):
             self.layer_in_progress = True
             self.feeder.layer = self.robot.layer
         self._arc = arc
-        self.feeder.publish_boundary(stamp, arc, self.layer_period)
-        self.power.publish_state(stamp)
+        if arc or self.layer_in_progress or self.k % self.idle_report_every == 0:
+            self.feeder.publish_boundary(stamp, arc, self.layer_period)
+            self.power.publish_state(stamp)
         self._boundary_done = True
         self._wait_since = time.monotonic()
 
@@ -227,7 +241,8 @@ class CellSim(Node):
             self.plant.idle(self.period_ns * 1e-9)
             stamp = to_stamp(t0 + self.period_ns * 1e-9)
             self._publish_clock(stamp)
-            self.robot.publish_state(stamp)
+            if self.k % self.idle_report_every == 0:
+                self.robot.publish_state(stamp)
         self.k += 1
 
     # --- outputs ------------------------------------------------------------------------

@@ -35,7 +35,8 @@ class WireFeedDriver(Node):
                                  % (p['min_rate'], p['max_rate']))
         self.params = FeederParams(p['min_rate'], p['max_rate'], p['quantisation_step'])
         self.reject = p['reject_commands']
-        self.commanded = 0.0
+        self.commanded = 0.0          # latest command received
+        self.period_commanded = 0.0   # the command in force during the current period
         self.applied = 0.0
         self.clipped = False
         self.arc_on = False
@@ -56,6 +57,7 @@ class WireFeedDriver(Node):
 
     def feed_for_period(self, arc_on: bool) -> float:
         """The feed [m/s] applied from now until the next boundary."""
+        self.period_commanded = self.commanded
         if arc_on:
             self.applied, self.clipped = apply_feed(self.commanded, self.params)
         else:
@@ -68,7 +70,7 @@ class WireFeedDriver(Node):
         m.header.stamp = stamp
         m.layer = self.layer
         m.period = period
-        m.commanded = float(self.commanded)
+        m.commanded = float(self.period_commanded)
         m.applied = float(self.applied)
         m.clipped = bool(self.clipped)
         m.arc_on = bool(arc_on)

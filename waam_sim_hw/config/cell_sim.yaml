@@ -1,0 +1,14 @@
+# Parameters of the cell_sim node (ros__parameters; SI units). Loaded with
+# --params-file; every key is declared with its range by the node.
+cell_sim:
+  ros__parameters:
+    use_sim_time: false
+    plant: 'waam_sim_hw.core.plant:ThinWallPlant'  # module:Class of the process plant (see the README, "Plant protocol")
+    material_preset: ''  # YAML material preset of the plant ("": the default)
+    seed: 0  # seed of the process noise of the plant
+    control_rate: 10.0  # Hz, control periods per second
+    feedback_rate: 250.0  # Hz, robot feedback and laser lines per second
+    real_time_factor: 0.0  # sim seconds per wall second between layers (0: free)
+    lockstep: true  # advance a control period only once its command arrived
+    lockstep_timeout: 2.0  # s (wall), how long to wait for a command
+    temperature_rate: 10.0  # Hz, rate of the temperature proxy

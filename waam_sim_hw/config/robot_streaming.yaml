@@ -1,0 +1,13 @@
+# Parameters of the robot_streaming node (ros__parameters; SI units). Loaded with
+# --params-file; every key is declared with its range by the node.
+robot_streaming:
+  ros__parameters:
+    use_sim_time: true
+    feedback_rate: 250.0  # Hz, rate of torch_state and joint_states
+    path_length: 0.11  # m, layer path length L (a layer plan overrides it)
+    max_speed: 0.05  # m/s, fastest torch speed the robot accepts
+    acceleration: 0.5  # m/s^2, acceleration limit along the path
+    tracking_time_constant: 0.05  # s, first-order speed tracking lag
+    runout_length: 0.018  # m, travel past the path end (arc off) so the trailing scanner covers the layer end
+    runout_speed: 0.01  # m/s, torch speed of the run-out
+    frame_id: 'waam_base'  # frame of the streamed states
