@@ -4,6 +4,7 @@ bag_recorder:
   ros__parameters:
     use_sim_time: true
     bag_path: ''  # folder of the new bag (must not exist); "": recorder idle
+    split_by_build: false  # one bag per build: bag_path is a folder, each build (layer_plan build_id) goes into bag_path/<build_id>
     storage: 'sqlite3'  # rosbag2 storage
     topics: ['']  # topics to record ([""]: every topic of the graph)
     discovery_period: 0.5  # s (wall) between looks for new topics

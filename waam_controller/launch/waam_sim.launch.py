@@ -30,7 +30,8 @@ def generate_launch_description():
                             _cfg('waam_scanner', 'line_scanner.yaml')])
     nodes = [
         Node(package='waam_scanner', executable='profile_processor', output='screen',
-             parameters=[_cfg('waam_scanner', 'profile_processor.yaml')]),
+             parameters=[_cfg('waam_scanner', 'profile_processor.yaml'),
+                         {'reliable_input': sim}]),
         Node(package='waam_model', executable='rnn_prediction', output='screen',
              parameters=[_cfg('waam_model', 'rnn_prediction.yaml')]),
         Node(package='waam_model', executable='model_adapter', output='screen',

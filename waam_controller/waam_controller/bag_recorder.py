@@ -7,20 +7,25 @@ receive time on the node clock (sim time in simulation). With sqlite3 storage it
 and rewrites metadata.yaml every `checkpoint_period`, so a SIGKILL loses at most that.
 """
 import importlib
+import os
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from waam_common import qos
+from waam_common.bag_types import waam_typestore
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
+from waam_interfaces.msg import LayerPlan
 
-from waam_controller.bags.typestore import waam_typestore
 from waam_controller.bags.writer import BagWriter, STORAGES
 
 SKIP = ('/rosout', '/parameter_events')
 
 PARAMS = [
     Param('bag_path', '', 'folder of the new bag (must not exist); "": recorder idle'),
+    Param('split_by_build', False, 'one bag per build: bag_path is a folder, each build '
+          '(layer_plan build_id) goes into bag_path/<build_id>'),
     Param('storage', 'sqlite3', 'rosbag2 storage', choices=tuple(STORAGES)),
     Param('topics', [''], 'topics to record ([""]: every topic of the graph)'),
     Param('discovery_period', 0.5, 's (wall) between looks for new topics', 0.05, 60.0),
@@ -41,19 +46,42 @@ class BagRecorder(Node):
         super().__init__('bag_recorder', **kwargs)
         p = declare_all(self, PARAMS)
         self.only = {t for t in p['topics'] if t}
+        self.p = p
         self.writer = None
+        self.bags = []
         self._subs = {}
+        self._latched = {}          # topic -> (type, last message) to repeat in a new bag
+        self._build = None
         self.skipped = set()
         if p['bag_path']:
-            try:
-                self.writer = BagWriter(p['bag_path'], waam_typestore(), p['storage'],
-                                        p['checkpoint_period'])
-            except Exception as err:  # an existing folder, no permission, ...
-                raise ParameterError("parameter 'bag_path': cannot create bag %r (%s)"
-                                     % (p['bag_path'], err))
+            if p['split_by_build']:
+                os.makedirs(p['bag_path'], exist_ok=True)
+                self.create_subscription(LayerPlan, 'layer_plan', self._on_plan, qos.LATCHED)
+            else:
+                self._open(p['bag_path'])
             self.create_timer(p['discovery_period'], self._discover,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
             self._discover()
+
+    def _open(self, path: str) -> None:
+        try:
+            self.writer = BagWriter(path, waam_typestore(), self.p['storage'],
+                                    self.p['checkpoint_period'])
+        except Exception as err:  # an existing folder, no permission, ...
+            raise ParameterError("parameter 'bag_path': cannot create bag %r (%s)"
+                                 % (path, err))
+        self.bags.append(path)
+        now = self.get_clock().now().nanoseconds
+        for topic, (type_name, data) in self._latched.items():
+            self.writer.write(topic, type_name, now, data)
+
+    def _on_plan(self, msg: LayerPlan) -> None:
+        if not msg.active or not msg.build_id or msg.build_id == self._build:
+            return
+        self._build = msg.build_id
+        self._close()
+        self._open(os.path.join(self.p['bag_path'], msg.build_id))
+        self.get_logger().info('recording build %s into %s' % (msg.build_id, self.bags[-1]))
 
     def _wanted(self, topic: str) -> bool:
         if topic in SKIP or '/_action/' in topic or topic.startswith('/_'):
@@ -67,14 +95,17 @@ class BagRecorder(Node):
             type_name = types[0]
             try:
                 cls = message_class(type_name)
-                self.writer.connection(topic, type_name)
+                waam_typestore().generate_msgdef(type_name)
             except Exception as err:
                 self.skipped.add(topic)
                 self.get_logger().warn('not recording %s (%s): %s' % (topic, type_name, err))
                 continue
+            profile = self._qos_for(topic)
+            latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
             self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, t=topic, n=type_name: self._write(t, n, data),
-                self._qos_for(topic), raw=True)
+                cls, topic,
+                lambda data, t=topic, n=type_name, keep=latched: self._write(t, n, data, keep),
+                profile, raw=True)
 
     def _qos_for(self, topic: str) -> QoSProfile:
         infos = self.get_publishers_info_by_topic(topic)
@@ -88,15 +119,21 @@ class BagRecorder(Node):
                           durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                           else DurabilityPolicy.VOLATILE)
 
-    def _write(self, topic: str, type_name: str, data: bytes) -> None:
-        self.writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
+    def _write(self, topic: str, type_name: str, data: bytes, latched: bool) -> None:
+        if latched:
+            self._latched[topic] = (type_name, data)
+        if self.writer is not None:
+            self.writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
 
-    def destroy_node(self):
+    def _close(self) -> None:
         if self.writer is not None:
             self.writer.close()
             self.get_logger().info('bag closed: %d messages in %s'
                                    % (self.writer.count, self.writer.path))
             self.writer = None
+
+    def destroy_node(self):
+        self._close()
         return super().destroy_node()
 
 

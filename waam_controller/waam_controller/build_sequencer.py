@@ -32,7 +32,7 @@ from waam_interfaces.srv import FineTune
 from waam_controller.core.stats import build_summary, layer_statistics
 from waam_controller.core.targets import LayerPlanner, PreviousLayer
 
-STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
 
 PARAMS = [
     Param('strategy', 'baseline', 'strategy when the goal names none', choices=STRATEGIES),
@@ -162,6 +162,13 @@ class BuildSequencer(Node):
         if goal.strategy and goal.strategy not in STRATEGIES:
             self.get_logger().warn('build_part refused: unknown strategy %r' % goal.strategy)
             return GoalResponse.REJECT
+        if goal.strategy == 'program':
+            n = len(goal.program_layer)
+            if n == 0 or not (len(goal.program_fraction) == len(goal.program_torch_speed)
+                              == len(goal.program_wire_feed_rate) == n):
+                self.get_logger().warn('build_part refused: a program needs equal-length '
+                                       'program_* arrays')
+                return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
     # --- the build ----------------------------------------------------------------------
@@ -202,6 +209,11 @@ class BuildSequencer(Node):
             plan.target_height = planner.target_height(i, grid).tolist()
             prev_h = prev.at(grid) if not prev.empty else planner.target_height(i - 1, grid)
             plan.previous_height = [float(v) for v in prev_h]
+            if strategy == 'program':
+                sel = np.asarray(g.program_layer) == i
+                plan.program_fraction = np.asarray(g.program_fraction)[sel].tolist()
+                plan.program_torch_speed = np.asarray(g.program_torch_speed)[sel].tolist()
+                plan.program_wire_feed_rate = np.asarray(g.program_wire_feed_rate)[sel].tolist()
             plan.start_time = start_time
             plan.active = True
             with self._lock:

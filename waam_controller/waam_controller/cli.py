@@ -2,6 +2,9 @@
 
   waam bringup   start the node graph (simulated cell by default) until Ctrl-C
   waam build     one build of a thin wall through the node graph, with its table
+  waam campaign  data collection: thin walls over the operating box, one bag per wall
+  waam train     train a process model (and the log-log baseline) on bags or CSV
+  waam ablation  train every structure and size, the paper's comparison tables
 """
 import argparse
 import datetime
@@ -40,6 +43,8 @@ def _run_dir(args, kind: str) -> str:
 
 def _overrides(args) -> dict:
     o = {'cell_sim': {'seed': args.seed, 'real_time_factor': args.real_time_factor}}
+    if not args.no_sim:  # the simulated scanner publishes reliably: take every line
+        o['profile_processor'] = {'reliable_input': True}
     if getattr(args, 'model', None):
         o['rnn_prediction'] = {'model_path': args.model}
         o['model_adapter'] = {'model_path': args.model}
@@ -50,7 +55,13 @@ def _start_graph(args, run_dir: str, env: dict) -> Graph:
     overrides = _overrides(args)
     # Fine-tuned versions belong to the run that made them.
     overrides.setdefault('model_adapter', {})['version_dir'] = os.path.join(run_dir, 'models')
-    graph = Graph(default_graph(sim=not args.no_sim), os.path.join(run_dir, 'logs'), env,
+    bag = getattr(args, 'bag', None)
+    if bag is not None:
+        overrides['bag_recorder'] = {'bag_path': bag or os.path.join(run_dir, 'bag'),
+                                     'storage': getattr(args, 'storage', 'sqlite3'),
+                                     'split_by_build': getattr(args, 'split_bags', False)}
+    graph = Graph(default_graph(sim=not args.no_sim, record=bag is not None),
+                  os.path.join(run_dir, 'logs'), env,
                   override_dir=args.params_dir, overrides=overrides)
     graph.start()
     try:
@@ -145,14 +156,20 @@ def cmd_build(args) -> int:
              result['message']))
     result['exit_statuses'] = codes
     result['run_dir'] = run_dir
+    result['bag'] = overrides_bag(args, run_dir)
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(result, f, indent=2)
     return 0 if result['success'] else 1
 
 
-def run_build_goal(args):
-    """Send one build_part goal and wait for its result (a dict), printing progress."""
+def overrides_bag(args, run_dir):
+    return None if args.bag is None else (args.bag or os.path.join(run_dir, 'bag'))
+
+
+def run_build_goal(args, goals=None):
+    """Send build_part goals one after the other; return the result dicts (or the single
+    result for `waam build`), printing progress. None if the server or a goal failed."""
     import rclpy
     from rclpy.action import ActionClient
     from rclpy.node import Node
@@ -164,41 +181,99 @@ def run_build_goal(args):
         if not client.wait_for_server(timeout_sec=args.startup_timeout):
             print('build_part action server not available', file=sys.stderr)
             return None
-        goal = BuildPart.Goal(build_id=args.build_id or '', strategy=args.strategy,
-                              n_layers=args.layers, dwell=args.dwell)
-        t0 = time.monotonic()
-
-        def feedback(msg):
-            fb = msg.feedback
-            print('layer %2d/%d done  height SD %s mm  width SD %s mm  (%.1f s)'
-                  % (fb.layer + 1, fb.n_layers, _fmt(fb.stats.height_sd),
-                     _fmt(fb.stats.width_sd), time.monotonic() - t0), flush=True)
-        future = client.send_goal_async(goal, feedback_callback=feedback)
-        rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
-        handle = future.result()
-        if handle is None or not handle.accepted:
-            print('build goal rejected', file=sys.stderr)
-            return None
-        res_future = handle.get_result_async()
-        end = time.monotonic() + args.timeout
-        while not res_future.done() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.1)
-        if not res_future.done():
-            handle.cancel_goal_async()
-            print('build did not finish within %.0f s' % args.timeout, file=sys.stderr)
-            return None
-        r = res_future.result().result
-        fields = [f for f in r.layers[0].get_fields_and_field_types()] if r.layers else []
-        return {
-            'success': r.success, 'message': r.message, 'layers_done': r.layers_done,
-            'strategy': args.strategy, 'wall_time': time.monotonic() - t0,
-            'mean_height_sd': r.mean_height_sd, 'mean_width_sd': r.mean_width_sd,
-            'mean_height_sd_ex': r.mean_height_sd_ex, 'mean_width_sd_ex': r.mean_width_sd_ex,
-            'layers': [{f: getattr(st, f) for f in fields} for st in r.layers],
-        }
+        single = goals is None
+        if single:
+            goals = [BuildPart.Goal(build_id=args.build_id or '', strategy=args.strategy,
+                                    n_layers=args.layers, dwell=args.dwell)]
+        results = []
+        for goal in goals:
+            r = _one_goal(node, client, goal, args)
+            if r is None:
+                return None
+            results.append(r)
+        return results[0] if single else results
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _one_goal(node, client, goal, args):
+    import rclpy
+    t0 = time.monotonic()
+
+    def feedback(msg):
+        fb = msg.feedback
+        print('%slayer %2d/%d done  height SD %s mm  width SD %s mm  (%.1f s)'
+              % (goal.build_id + ' ' if goal.build_id else '', fb.layer + 1, fb.n_layers,
+                 _fmt(fb.stats.height_sd), _fmt(fb.stats.width_sd),
+                 time.monotonic() - t0), flush=True)
+    future = client.send_goal_async(goal, feedback_callback=feedback)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
+    handle = future.result()
+    if handle is None or not handle.accepted:
+        print('build goal rejected', file=sys.stderr)
+        return None
+    res_future = handle.get_result_async()
+    end = time.monotonic() + args.timeout
+    while not res_future.done() and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    if not res_future.done():
+        handle.cancel_goal_async()
+        print('build did not finish within %.0f s' % args.timeout, file=sys.stderr)
+        return None
+    r = res_future.result().result
+    fields = [f for f in r.layers[0].get_fields_and_field_types()] if r.layers else []
+    return {
+        'success': r.success, 'message': r.message, 'layers_done': r.layers_done,
+        'build_id': goal.build_id, 'strategy': goal.strategy,
+        'wall_time': time.monotonic() - t0,
+        'mean_height_sd': r.mean_height_sd, 'mean_width_sd': r.mean_width_sd,
+        'mean_height_sd_ex': r.mean_height_sd_ex, 'mean_width_sd_ex': r.mean_width_sd_ex,
+        'layers': [{f: getattr(st, f) for f in fields} for st in r.layers],
+    }
+
+
+def cmd_campaign(args) -> int:
+    """Run the walls of a data campaign through the graph, one bag per wall."""
+    from waam_controller.core.campaign import campaign
+    from waam_interfaces.action import BuildPart
+    run_dir = _run_dir(args, 'campaign')
+    bags = os.path.join(run_dir, 'bags')
+    if os.path.exists(bags) and os.listdir(bags):
+        print('waam campaign: %s is not empty' % bags, file=sys.stderr)
+        return 1
+    walls = campaign(n_levels=args.levels, n_layers=args.layers, seed=args.seed)
+    if args.walls:
+        walls = [w for w in walls if w.wall in set(args.walls)]
+    goals = []
+    for w in walls:
+        layer, frac, v_t, v_w = w.arrays()
+        goals.append(BuildPart.Goal(
+            build_id=w.build_id, strategy='program', n_layers=args.layers, dwell=args.dwell,
+            program_layer=[int(x) for x in layer], program_fraction=frac.tolist(),
+            program_torch_speed=v_t.tolist(), program_wire_feed_rate=v_w.tolist()))
+    env = _domain_env(args)
+    args.bag, args.split_bags = bags, True
+    graph = _start_graph(args, run_dir, env)
+    try:
+        results = run_build_goal(args, goals)
+    finally:
+        graph.stop()
+    if results is None:
+        return 1
+    summary = {'run_dir': run_dir, 'bags': bags, 'walls': [
+        {'build_id': w.build_id, 'wire_feed_rate': w.wire_feed_rate, 'vpd': w.vpd,
+         'layers_done': r['layers_done'], 'success': r['success'], 'wall_time': r['wall_time']}
+        for w, r in zip(walls, results)]}
+    print('%-28s %10s %6s %7s' % ('wall', 'v_W[mm/s]', 'VPD', 'layers'))
+    for w in summary['walls']:
+        print('%-28s %10.1f %6.2f %7d' % (w['build_id'], w['wire_feed_rate'] * MM, w['vpd'],
+                                         w['layers_done']))
+    print('bags in %s; train with: waam train %s --out <dir>' % (bags, bags))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(summary, f, indent=2)
+    return 0 if all(r['success'] for r in results) else 1
 
 
 def _graph_args(p):
@@ -234,7 +309,26 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument('--build-id', default='', help='identifier of the build')
     p.add_argument('--timeout', type=float, default=3600.0, help='s (wall) for the build')
     p.add_argument('--json', default=None, metavar='PATH', help='write the figures as JSON')
+    p.add_argument('--bag', default='', metavar='PATH',
+                   help='record every topic into this rosbag2 bag (default <run>/bag)')
+    p.add_argument('--no-bag', dest='bag', action='store_const', const=None,
+                   help='do not record')
+    p.add_argument('--storage', default='sqlite3', choices=('sqlite3', 'mcap'))
     p.set_defaults(func=cmd_build)
+    p = sub.add_parser('campaign', help='data collection over the operating box, a bag per wall')
+    _graph_args(p)
+    p.add_argument('--levels', type=int, default=21, help='wire feed levels (walls)')
+    p.add_argument('--layers', type=int, default=3, help='layers per wall')
+    p.add_argument('--walls', type=int, nargs='*', default=None,
+                   help='only these wall indices (default: all)')
+    p.add_argument('--dwell', type=float, default=45.0, help='s, inter-layer wait (sim time)')
+    p.add_argument('--timeout', type=float, default=3600.0, help='s (wall) per wall')
+    p.add_argument('--storage', default='sqlite3', choices=('sqlite3', 'mcap'))
+    p.add_argument('--json', default=None, metavar='PATH', help='write the summary as JSON')
+    p.set_defaults(func=cmd_campaign)
+    from waam_model.tools import add_ablation_parser, add_train_parser
+    add_train_parser(sub)
+    add_ablation_parser(sub)
     return parser
 
 

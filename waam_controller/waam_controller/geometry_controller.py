@@ -11,7 +11,6 @@ and says so on `diagnostics`; every command it publishes lies within the bounds 
 limits whatever arrives (see core.safety).
 """
 import math
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
@@ -28,10 +27,10 @@ from waam_model.defaults import DEFAULT_LOGLOG, resolve
 
 from waam_controller.core.qp import ControllerConfig
 from waam_controller.core.safety import Reason
-from waam_controller.core.strategies import make_strategy, TickContext
+from waam_controller.core.strategies import make_strategy, ProgramStrategy, TickContext
 from waam_controller.core.targets import PreviousLayer, target_position
 
-STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
 
 PARAMS = [
     Param('strategy', 'rnn', 'strategy used when the layer plan names none', choices=STRATEGIES),
@@ -99,6 +98,8 @@ class GeometryController(Node):
         self.fallbacks = {}
         self._predictions = {}
         self._pending = None
+        self._model_seen = False
+        self.u_start = np.array(self.config.u_nominal, dtype=float)
         self._cmd_pub = self.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
         self._step_pub = self.create_publisher(ControlStep, 'control_step', qos.CONTROL)
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
@@ -108,8 +109,11 @@ class GeometryController(Node):
                                  qos.CONTROL)
         self.create_subscription(ModelPrediction, 'prediction', self.on_prediction,
                                  qos.CONTROL)
-        self.create_timer(0.002, self._check_deadline,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # One-shot deadline for the prediction of the pending period (wall time: in
+        # lockstep the sim clock stands still while it waits for our command).
+        self._deadline = self.create_timer(self.timeout, self._on_deadline,
+                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._deadline.cancel()
 
     # --- inputs -------------------------------------------------------------------------
     def on_plan(self, msg: LayerPlan) -> None:
@@ -130,8 +134,18 @@ class GeometryController(Node):
         if name == 'loglog' and self.loglog is None:
             self.get_logger().error('loglog strategy without a log-log model: holding u*')
             name = 'baseline'
-        self.strategy = make_strategy(name, self.config, loglog=self.loglog)
-        self.strategy.reset_layer(self.config.u_nominal)
+        if name == 'program':
+            try:
+                self.strategy = ProgramStrategy(msg.program_fraction, msg.program_torch_speed,
+                                                msg.program_wire_feed_rate, self.config)
+            except ValueError as err:
+                self.get_logger().error('layer %d: bad input program (%s): holding u*'
+                                        % (msg.layer, err))
+                self.strategy = make_strategy('baseline', self.config)
+            self.u_start = self.strategy.reset_layer()
+        else:
+            self.strategy = make_strategy(name, self.config, loglog=self.loglog)
+            self.u_start = self.strategy.reset_layer(self.config.u_nominal)
         self.last_command = None
 
     def _on_torch(self, msg: TorchState) -> None:
@@ -143,14 +157,17 @@ class GeometryController(Node):
             return
         t_ns = to_ns(msg.header.stamp)
         if msg.period == 0 or self.last_command is None:
-            u_prev = np.array(self.config.u_nominal, dtype=float)
+            u_prev = np.array(self.u_start, dtype=float)
         else:
             u_prev = np.array([self.last_command.torch_speed, msg.applied])
-        self._pending = (t_ns, msg.period, u_prev, self._steady_now() + self.timeout)
+        self._pending = (t_ns, msg.period, u_prev)
         if not self.strategy.needs_prediction or t_ns in self._predictions:
             self._tick()
+        else:
+            self._deadline.reset()
 
     def on_prediction(self, msg: ModelPrediction) -> None:
+        self._model_seen = True
         t_ns = to_ns(msg.header.stamp)
         self._predictions[t_ns] = msg
         if len(self._predictions) > 20:
@@ -158,18 +175,16 @@ class GeometryController(Node):
         if self._pending is not None and self._pending[0] == t_ns:
             self._tick()
 
-    def _check_deadline(self) -> None:
-        if self._pending is not None and self._steady_now() > self._pending[3]:
+    def _on_deadline(self) -> None:
+        self._deadline.cancel()
+        if self._pending is not None:
             self._tick()
-
-    @staticmethod
-    def _steady_now() -> float:
-        return time.monotonic()
 
     # --- the tick -----------------------------------------------------------------------
     def _tick(self) -> None:
-        t_ns, k, u_prev, _ = self._pending
+        t_ns, k, u_prev = self._pending
         self._pending = None
+        self._deadline.cancel()
         plan = self.plan
         pred = self._predictions.get(t_ns)
         prediction, age, version = None, math.inf, 0
@@ -183,9 +198,11 @@ class GeometryController(Node):
         s_target = target_position(s_now, float(u_prev[0]), self.period,
                                    1 if plan.direction >= 0 else -1, plan.path_length)
         y_target = self._target(s_target)
+        start = 0.0 if plan.direction >= 0 else plan.path_length
         ctx = TickContext(u_prev=u_prev, y_target=y_target, prediction=prediction,
                           prediction_age_s=age, now=t_ns * 1e-9,
-                          model_available=pred is not None or not self.strategy.needs_prediction)
+                          model_available=self._model_seen or not self.strategy.needs_prediction,
+                          path_fraction=abs(s_target - start) / plan.path_length)
         out = self.strategy.step(ctx)
         fell_back = out.reason is not Reason.OK
         cmd = ProcessCommand()

@@ -38,6 +38,7 @@ PROCESSING = [
              ['waam_controller:geometry_controller.yaml']),
     NodeSpec('waam_controller', 'build_sequencer', ['waam_controller:build_sequencer.yaml']),
 ]
+RECORDER = NodeSpec('waam_controller', 'bag_recorder', ['waam_controller:bag_recorder.yaml'])
 # Node names each process brings up (cell_sim composes the simulated hardware nodes).
 NODE_NAMES = {
     'cell_sim': ['cell_sim', 'robot_streaming', 'wire_feed_driver', 'power_source',
@@ -45,8 +46,9 @@ NODE_NAMES = {
 }
 
 
-def default_graph(sim: bool = True) -> List[NodeSpec]:
-    return ([SIM_CELL] if sim else []) + list(PROCESSING)
+def default_graph(sim: bool = True, record: bool = False) -> List[NodeSpec]:
+    """The node processes of a build; the recorder first, so it hears everything."""
+    return ([RECORDER] if record else []) + ([SIM_CELL] if sim else []) + list(PROCESSING)
 
 
 def executable_path(package: str, executable: str) -> str:

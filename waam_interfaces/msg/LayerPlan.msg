@@ -2,7 +2,7 @@
 # start (latched, transient-local). The controller derives its targets from it. SI units.
 std_msgs/Header header
 string build_id               # identifier of the build
-string strategy               # baseline, loglog, rnn or rnn_adaptive
+string strategy               # baseline, loglog, rnn, rnn_adaptive or program
 uint32 layer                  # layer index i
 uint32 n_layers               # layers planned for the part
 int8 direction                # +1: s runs 0 -> L, -1: s runs L -> 0
@@ -11,6 +11,10 @@ float64 target_width          # m, w*
 float64[] s                   # m, grid of absolute path positions for the two arrays below
 float64[] target_height       # m, h^(i)*(s): target total height after this layer
 float64[] previous_height     # m, h^(i-1)(s): measured height after the previous layer
+float64[] program_fraction    # 1, open-loop input program (strategy 'program'): position
+                              # along the path in the travel direction, 0 start .. 1 end
+float64[] program_torch_speed # m/s, v_T at each program_fraction
+float64[] program_wire_feed_rate  # m/s, v_W at each program_fraction
 float64 start_time            # s, clock time at which the layer is to start (arc on); a
                               # simulator does not run its clock past it before arc on
 bool active                   # false: build finished or aborted, controller goes idle

@@ -121,7 +121,7 @@ def declare_all(node, spec: Sequence[Param]) -> dict:
     known = {p.name for p in spec} | _BUILTIN
     unknown = sorted(k for k in overrides if k not in known and not k.startswith('qos_overrides.'))
     if unknown:
-        raise ParameterError('unknown parameter(s) for node %s: %s; known: %s' % (
+        raise ParameterError('unknown parameter(s) for node %s: %s; allowed: %s' % (
             node.get_name(), ', '.join(unknown), ', '.join(sorted(p.name for p in spec))))
     values = {}
     for p in spec:

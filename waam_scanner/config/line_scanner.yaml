@@ -12,5 +12,6 @@ line_scanner:
     outlier_probability: 0.002  # probability that a point is a spike
     seed: 1  # seed of the scanner noise
     frame_id: 'line_scanner'  # frame of the laser line
+    reliable: true  # publish reliably (the simulator does, so that no line is lost and builds are reproducible); a sensor stream is best effort otherwise
     test_wall_height: 0.0018  # m, stand-alone only: height of the static test wall
     test_wall_width: 0.0052  # m, stand-alone only: width of the static test wall

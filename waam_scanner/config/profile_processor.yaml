@@ -7,4 +7,5 @@ profile_processor:
     min_valid_profiles: 5  # valid lines a period needs for a valid measurement
     max_points: 4096  # lines with more points are refused as oversized
     bin_width: 0.0005  # m, path bin of the recorded layer surface
+    reliable_input: false  # subscribe to line_profile reliably (only matches a scanner that publishes reliably, as the simulator does)
     flush_delay: 0.2  # s, how long after a period ends its geometry is published when no newer line arrives

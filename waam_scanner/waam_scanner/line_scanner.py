@@ -28,6 +28,8 @@ PARAMS = [
     Param('outlier_probability', 0.002, 'probability that a point is a spike', 0.0, 0.5),
     Param('seed', 1, 'seed of the scanner noise', 0, 2**31 - 1),
     Param('frame_id', 'line_scanner', 'frame of the laser line'),
+    Param('reliable', False, 'publish reliably (the simulator does, so that no line is lost '
+          'and builds are reproducible); a sensor stream is best effort otherwise'),
     Param('test_wall_height', 0.0018, 'm, stand-alone only: height of the static test wall',
           0.0, 1.0),
     Param('test_wall_width', 0.0052, 'm, stand-alone only: width of the static test wall',
@@ -49,7 +51,8 @@ class LineScanner(Node):
         self._rng = np.random.default_rng(p['seed'])
         self._frame = p['frame_id']
         self._y = to_float32_array(lateral_grid(self.params))
-        self._pub = self.create_publisher(LineProfile, 'line_profile', qos.SENSOR)
+        self._pub = self.create_publisher(LineProfile, 'line_profile',
+                                          qos.RELIABLE_SENSOR if p['reliable'] else qos.SENSOR)
         self._torch = None
         self._test_wall = (p['test_wall_height'], p['test_wall_width'])
         if not driven:

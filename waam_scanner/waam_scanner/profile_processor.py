@@ -28,6 +28,8 @@ PARAMS = [
           1, 1000),
     Param('max_points', 4096, 'lines with more points are refused as oversized', 16, 65536),
     Param('bin_width', 0.0005, 'm, path bin of the recorded layer surface', 1e-5, 0.01),
+    Param('reliable_input', False, 'subscribe to line_profile reliably (only matches a '
+          'scanner that publishes reliably, as the simulator does)'),
     Param('flush_delay', 0.2, 's, how long after a period ends its geometry is published '
           'when no newer line arrives', 0.0, 10.0),
 ]
@@ -53,7 +55,8 @@ class ProfileProcessor(Node):
         self.invalid_lines = 0
         self._pub = self.create_publisher(BeadGeometry, 'bead_geometry', qos.CONTROL)
         self._diag = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
-        self.create_subscription(LineProfile, 'line_profile', self.on_profile, qos.SENSOR)
+        self.create_subscription(LineProfile, 'line_profile', self.on_profile,
+                                 qos.RELIABLE_SENSOR if p['reliable_input'] else qos.SENSOR)
         self.create_timer(self.period, self._flush_if_due)
 
     def on_profile(self, msg: LineProfile) -> None:

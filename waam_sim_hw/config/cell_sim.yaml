@@ -11,4 +11,6 @@ cell_sim:
     real_time_factor: 0.0  # sim seconds per wall second between layers (0: free)
     lockstep: true  # advance a control period only once its command arrived
     lockstep_timeout: 2.0  # s (wall), how long to wait for a command
+    wait_for_processing: true  # in lockstep, also wait until the bead geometry of period k-2 is out before simulating period k (no laser line is dropped)
     temperature_rate: 10.0  # Hz, rate of the temperature proxy
+    idle_report_rate: 1.0  # Hz, torch, feed and arc reports between layers (/clock keeps the control rate)

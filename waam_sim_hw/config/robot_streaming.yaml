@@ -3,7 +3,8 @@
 robot_streaming:
   ros__parameters:
     use_sim_time: true
-    feedback_rate: 250.0  # Hz, rate of torch_state and joint_states
+    feedback_rate: 250.0  # Hz, rate of joint_states (the robot feedback)
+    torch_state_rate: 50.0  # Hz, rate of torch_state (at most feedback_rate)
     path_length: 0.11  # m, layer path length L (a layer plan overrides it)
     max_speed: 0.05  # m/s, fastest torch speed the robot accepts
     acceleration: 0.5  # m/s^2, acceleration limit along the path

@@ -6,7 +6,9 @@ lockstep, the simulated hardware nodes that a real cell replaces by its drivers:
 separate nodes with their own parameters and topics; they share this process only so that
 the simulator can step them deterministically.
 
-Time: the simulator publishes `/clock`. In every control period k (t_k = k * period) while
+Time: the simulator publishes `/clock` at the end of every control period (the nodes'
+timers and stale checks work at that resolution; the 250 Hz streams carry their own finer
+stamps). In every control period k (t_k = k * period) while
 the arc burns it first publishes the period boundary (`wire_feed_state`, the applied input
 of period k-1), then waits for the `process_command` stamped t_k (lockstep), or for
 `lockstep_timeout` seconds of wall time, which it reports and counts, holding the last
@@ -30,7 +32,7 @@ from std_srvs.srv import SetBool
 from waam_common import qos
 from waam_common.params import declare_all, Param, ParameterError
 from waam_common.stamps import to_ns, to_stamp
-from waam_interfaces.msg import LayerPlan, ProcessCommand
+from waam_interfaces.msg import BeadGeometry, LayerPlan, ProcessCommand
 from waam_scanner.line_scanner import LineScanner
 
 from waam_sim_hw.core.protocol import check_plant
@@ -50,6 +52,8 @@ PARAMS = [
           0.0, 1e6),
     Param('lockstep', True, 'advance a control period only once its command arrived'),
     Param('lockstep_timeout', 2.0, 's (wall), how long to wait for a command', 0.001, 60.0),
+    Param('wait_for_processing', True, 'in lockstep, also wait until the bead geometry of '
+          'period k-2 is out before simulating period k (no laser line is dropped)'),
     Param('temperature_rate', 10.0, 'Hz, rate of the temperature proxy', 0.1, 250.0),
     Param('idle_report_rate', 1.0, 'Hz, torch, feed and arc reports between layers '
           '(/clock keeps the control rate)', 0.1, 100.0),
@@ -90,6 +94,10 @@ class CellSim(Node):
         self.rtf = p['real_time_factor']
         self.lockstep = p['lockstep']
         self.timeout = p['lockstep_timeout']
+        self.wait_processing = p['wait_for_processing']
+        self._geometry_ns = -1          # newest bead geometry stamp seen
+        self._scanned = set()           # periods of this layer whose lines were published
+        self.processing_timeouts = 0
         self.temp_every = max(1, int(round(p['control_rate'] / p['temperature_rate'])))
         self.idle_report_every = max(1, int(round(p['control_rate'] / p['idle_report_rate'])))
 
@@ -119,6 +127,7 @@ class CellSim(Node):
         self.create_subscription(ProcessCommand, 'process_command', self._on_command,
                                  qos.CONTROL)
         self.create_subscription(LayerPlan, 'layer_plan', self._on_plan, qos.LATCHED)
+        self.create_subscription(BeadGeometry, 'bead_geometry', self._on_geometry, qos.CONTROL)
         self.create_service(SetBool, 'pause_simulation', self._on_pause)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.001, self._run, clock=self._steady)
@@ -131,6 +140,17 @@ class CellSim(Node):
                 del self._commands[key]
         if self._wait_since is not None and to_ns(msg.header.stamp) == self.k * self.period_ns:
             self._run()
+
+    def _on_geometry(self, msg: BeadGeometry) -> None:
+        self._geometry_ns = max(self._geometry_ns, to_ns(msg.header.stamp))
+        if self._wait_since is not None and self._processing_done():
+            self._run()
+
+    def _processing_done(self) -> bool:
+        """True when the geometry of period k-2 is out (or none is expected)."""
+        if not (self.lockstep and self.wait_processing) or (self.k - 2) not in self._scanned:
+            return True
+        return self._geometry_ns >= (self.k - 1) * self.period_ns
 
     def _on_plan(self, msg: LayerPlan) -> None:
         if msg.active and (msg.build_id != self.build_id):
@@ -168,8 +188,15 @@ class CellSim(Node):
                 self._hold_ns = None
             if not self._boundary_done:
                 self._begin_period()
+            if self.layer_in_progress and not self._processing_done():
+                if time.monotonic() - self._wait_since < self.timeout:
+                    return
+                self.processing_timeouts += 1
+                self._scanned.clear()
+                self._report(DiagnosticStatus.WARN, 'bead geometry of period %d not out within '
+                             '%.3f s: going on' % (self.k - 2, self.timeout))
             if self.power.arc_on and self.lockstep:
-                cmd = self._commands.pop(self.k * self.period_ns, None)
+                cmd = self._commands.get(self.k * self.period_ns)
                 if cmd is None:
                     if time.monotonic() - self._wait_since < self.timeout:
                         return
@@ -178,6 +205,7 @@ class CellSim(Node):
                                  'within %.3f s: holding the last one'
                                  % (self.layer_period, self.robot.layer, self.timeout))
                 else:
+                    del self._commands[self.k * self.period_ns]
                     self._apply(cmd)
             elif self.power.arc_on:
                 cmd = self._commands.pop(max(self._commands), None) if self._commands else None
@@ -193,6 +221,7 @@ class CellSim(Node):
         if arc and not self._arc:
             self.layer_period = 0
             self.layer_in_progress = True
+            self._scanned.clear()
             self.feeder.layer = self.robot.layer
         self._arc = arc
         if arc or self.layer_in_progress or self.k % self.idle_report_every == 0:
@@ -228,11 +257,13 @@ class CellSim(Node):
                     self.plant.idle(self.dt)
                     if not self.robot.in_runout:
                         self.layer_in_progress = False
-                self._publish_clock(stamp)
-                self.robot.publish_state(stamp)
+                if j == self.substeps:
+                    self._publish_clock(stamp)
+                self.robot.publish_state(stamp, force=j == self.substeps)
                 if self.layer_in_progress:
                     self.scanner.publish_line(stamp, self.robot.layer, direction, self.robot.s,
                                               self.plant.surface)
+                    self._scanned.add(self.k)
             if arc and self.layer_period % self.temp_every == 0:
                 self._publish_temperature(stamp, robot.s, direction)
             self.layer_period += 1
@@ -242,7 +273,7 @@ class CellSim(Node):
             stamp = to_stamp(t0 + self.period_ns * 1e-9)
             self._publish_clock(stamp)
             if self.k % self.idle_report_every == 0:
-                self.robot.publish_state(stamp)
+                self.robot.publish_state(stamp, force=True)
         self.k += 1
 
     # --- outputs ------------------------------------------------------------------------

@@ -20,7 +20,9 @@ from waam_sim_hw.core.robot import RobotParams, SimRobot
 JOINT_NAMES = ['joint_1_s', 'joint_2_l', 'joint_3_u', 'joint_4_r', 'joint_5_b', 'joint_6_t']
 
 PARAMS = [
-    Param('feedback_rate', 250.0, 'Hz, rate of torch_state and joint_states', 1.0, 1000.0),
+    Param('feedback_rate', 250.0, 'Hz, rate of joint_states (the robot feedback)', 1.0, 1000.0),
+    Param('torch_state_rate', 50.0, 'Hz, rate of torch_state (at most feedback_rate)',
+          1.0, 1000.0),
     Param('path_length', 0.110, 'm, layer path length L (a layer plan overrides it)',
           0.01, 2.0),
     Param('max_speed', 0.05, 'm/s, fastest torch speed the robot accepts', 0.001, 0.5),
@@ -54,6 +56,8 @@ class RobotStreaming(Node):
         self._joint_pub = self.create_publisher(JointState, 'joint_states', qos.SENSOR)
         self._joint_msg = JointState(name=list(JOINT_NAMES))
         self.period = 1.0 / p['feedback_rate']
+        self._state_every = max(1, int(round(p['feedback_rate'] / p['torch_state_rate'])))
+        self._tick_count = 0
         if not driven:
             self.create_subscription(ProcessCommand, 'process_command', self.on_command,
                                      qos.CONTROL)
@@ -110,7 +114,18 @@ class RobotStreaming(Node):
             self.robot.set_speed(0.0)
             self.runout_left = self.runout_length
 
-    def publish_state(self, stamp) -> None:
+    def publish_state(self, stamp, force: bool = False) -> None:
+        """Publish joint_states, and torch_state every `torch_state_rate` (or if forced)."""
+        self._tick_count += 1
+        if force or self._tick_count % self._state_every == 0:
+            self._publish_torch(stamp)
+        j = self._joint_msg
+        j.header.stamp = stamp
+        j.header.frame_id = self._frame
+        j.position = [float(q) for q in self.robot.joint_positions(self.robot.s)]
+        self._joint_pub.publish(j)
+
+    def _publish_torch(self, stamp) -> None:
         r = self.robot
         m = TorchState()
         m.header.stamp = stamp
@@ -124,11 +139,6 @@ class RobotStreaming(Node):
         m.moving = m.speed > 1e-6
         m.at_path_end = self.layer_finished
         self._state_pub.publish(m)
-        j = self._joint_msg
-        j.header.stamp = stamp
-        j.header.frame_id = self._frame
-        j.position = [float(q) for q in r.joint_positions(r.s)]
-        self._joint_pub.publish(j)
 
     def _tick(self) -> None:
         self.advance(self.period)

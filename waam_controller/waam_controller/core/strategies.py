@@ -27,6 +27,7 @@ the previous one.  Units are SI: u in m/s, y in m, J in m/(m/s).
 """
 
 from dataclasses import dataclass, field
+import math
 from typing import Any, Optional, Tuple
 
 import numpy as np
@@ -45,7 +46,7 @@ __all__ = [
     'make_strategy',
 ]
 
-STRATEGY_NAMES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+STRATEGY_NAMES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
 
 
 def _nan(*shape) -> np.ndarray:
@@ -65,6 +66,9 @@ class TickContext:
         now: current time, s (sim or wall clock; informational).
         measurement_ok: False when the measurement feeding the model is known bad.
         model_available: False when the prediction model is not loaded / not running.
+        path_fraction: how far along the layer path (0 at its start, 1 at its end, in the
+            travel direction) the torch will be at the end of the period; used by the
+            open-loop input program of data campaigns.
     """
 
     u_prev: Any
@@ -74,6 +78,7 @@ class TickContext:
     now: float = 0.0
     measurement_ok: bool = True
     model_available: bool = True
+    path_fraction: float = float('nan')
 
 
 @dataclass
@@ -221,6 +226,41 @@ class LogLogStrategy(Strategy):
         u = loglog_command(self.loglog, y_target, u_lin, self.config)
         if u is None:
             return None, Reason.MODEL_UNAVAILABLE, ''
+        return u, Reason.OK, ''
+
+
+class ProgramStrategy(Strategy):
+    """Open-loop input program u(f) over the path fraction f (data campaigns).
+
+    The program is piecewise linear through (fraction, v_T, v_W) samples (m/s); steps are
+    two samples at the same fraction. The bounds and rate limits apply as to any strategy,
+    so the recorded inputs are ones the controller could have commanded.
+    """
+
+    name = 'program'
+
+    def __init__(self, fraction: Any, torch_speed: Any, wire_feed_rate: Any,
+                 config: Optional[ControllerConfig] = None):
+        super().__init__(config)
+        f = np.asarray(fraction, dtype=float)
+        u = np.column_stack([np.asarray(torch_speed, float), np.asarray(wire_feed_rate, float)])
+        if f.size < 1 or u.shape != (f.size, 2) or not np.all(np.isfinite(u)) or \
+                not np.all(np.isfinite(f)) or np.any(np.diff(f) < 0):
+            raise ValueError('ProgramStrategy: need equal-length finite arrays with '
+                             'non-decreasing fractions')
+        self.fraction, self.u = f, u
+
+    def reset_layer(self, u0: Any = None) -> np.ndarray:
+        """Start the layer at the program's first input."""
+        return super().reset_layer(self.u[0] if u0 is None else u0)
+
+    def _law(self, ctx, u_lin, ybar, J, y_target):
+        f = ctx.path_fraction
+        if not math.isfinite(f):
+            f = 0.0
+        f = min(max(f, 0.0), 1.0)
+        u = np.array([np.interp(f, self.fraction, self.u[:, 0]),
+                      np.interp(f, self.fraction, self.u[:, 1])])
         return u, Reason.OK, ''
 
 

@@ -15,7 +15,7 @@ def _msg_dir() -> str:
         return os.path.join(get_package_share_directory('waam_interfaces'), 'msg')
     except Exception:  # no ament index: running from the source tree
         here = os.path.dirname(os.path.abspath(__file__))
-        return os.path.join(here, '..', '..', '..', 'waam_interfaces', 'msg')
+        return os.path.join(here, '..', 'msg')
 
 
 @functools.lru_cache(maxsize=1)

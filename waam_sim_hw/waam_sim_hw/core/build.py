@@ -1,0 +1,195 @@
+# Copyright 2025 The WAAM closed-loop control authors.
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+In-process open-loop builds: plant and robot stepped directly, no ROS (SI units).
+
+`python -m waam_sim_hw.core.build` runs the 25-layer baseline at constant
+u* = (7.5 mm/s, 63.5 mm/s) and prints the per-layer height/width SD and the real-time
+factor.
+"""
+import argparse
+from dataclasses import dataclass
+import math
+import time
+from typing import Callable
+
+import numpy as np
+
+from waam_sim_hw.core.plant import ThinWallPlant
+from waam_sim_hw.core.robot import SimRobot
+
+SUBSTEPS_PER_PERIOD = 5
+SAMPLE_LAG = 0.001        # m, the bead is sampled this far behind the torch (laid, final)
+MAX_LAYER_TIME = 3600.0   # s, a layer that has not reached its end by then is an error
+
+InputFn = Callable[[int, int, float], tuple[float, float]]
+
+
+@dataclass
+class LayerRecord:
+    """Time series of one layer, one sample per control period (SI units)."""
+
+    layer: int
+    direction: int
+    t: np.ndarray            # s since arc on, at the end of each period
+    s: np.ndarray            # m, torch position at the end of each period
+    v_T: np.ndarray          # m/s, commanded torch speed of the period
+    v_W: np.ndarray          # m/s, wire feed of the period
+    dh: np.ndarray           # m, layer height just behind the torch
+    w: np.ndarray            # m, bead width just behind the torch
+    temperature: np.ndarray  # degC, thermal-camera proxy
+
+
+@dataclass
+class LayerStats:
+    """Per-layer smoothness: SD over s of total height and of width [m]."""
+
+    layer: np.ndarray
+    height_sd: np.ndarray
+    width_sd: np.ndarray
+    height_sd_edge_excluded: np.ndarray
+    width_sd_edge_excluded: np.ndarray
+
+
+@dataclass
+class BuildResult:
+    """Outcome of a build: per-layer records, maps after every layer, timing."""
+
+    layers: list
+    s_grid: np.ndarray             # m
+    height_maps: list              # total height h(s) [m] after each layer
+    layer_height_maps: list        # dh(s) [m] of each layer
+    layer_width_maps: list         # w(s) [m] of each layer
+    sim_time: float                # s of process time (layers and waits)
+    wall_time: float               # s of wall-clock time the simulation took
+
+    @property
+    def real_time_factor(self) -> float:
+        """Process seconds simulated per wall-clock second."""
+        return self.sim_time / self.wall_time if self.wall_time > 0.0 else math.inf
+
+    def layer_stats(self, edge_exclusion: float = 0.005) -> LayerStats:
+        """
+        Return per-layer SDs [m] of total height and width over s.
+
+        Full length, and with `edge_exclusion` [m] left out at each end (the paper's
+        edge-excluded figures).
+        """
+        s = self.s_grid
+        inner = (s >= s[0] + edge_exclusion) & (s <= s[-1] - edge_exclusion)
+        h = np.array(self.height_maps)
+        w = np.array(self.layer_width_maps)
+        return LayerStats(
+            layer=np.array([rec.layer for rec in self.layers]),
+            height_sd=h.std(axis=1), width_sd=w.std(axis=1),
+            height_sd_edge_excluded=h[:, inner].std(axis=1),
+            width_sd_edge_excluded=w[:, inner].std(axis=1))
+
+    def stats_table(self, edge_exclusion: float = 0.005) -> str:
+        """Return the per-layer SD table [mm] as text."""
+        st = self.layer_stats(edge_exclusion)
+        lines = ['layer  h_sd[mm]  w_sd[mm]  h_sd_ex[mm]  w_sd_ex[mm]  h_mean[mm]']
+        for i, layer in enumerate(st.layer):
+            lines.append('%5d  %8.3f  %8.3f  %11.3f  %11.3f  %10.2f' % (
+                layer, 1e3 * st.height_sd[i], 1e3 * st.width_sd[i],
+                1e3 * st.height_sd_edge_excluded[i], 1e3 * st.width_sd_edge_excluded[i],
+                1e3 * self.height_maps[i].mean()))
+        lines.append('mean   %8.3f  %8.3f  %11.3f  %11.3f' % (
+            1e3 * st.height_sd.mean(), 1e3 * st.width_sd.mean(),
+            1e3 * st.height_sd_edge_excluded.mean(), 1e3 * st.width_sd_edge_excluded.mean()))
+        return '\n'.join(lines)
+
+
+def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
+                        torch_speed: float = 0.0075, wire_feed_rate: float = 0.0635,
+                        control_period: float = 0.1, dwell: float = 45.0, seed: int = 0,
+                        input_fn: InputFn | None = None) -> BuildResult:
+    """
+    Build `n_layers` back and forth (layer i runs +1 if i is even) and record it.
+
+    Each layer: start_layer, arc on at the start end; every `control_period` [s] the
+    inputs (v_T [m/s], v_W [m/s]) come from `input_fn(layer, k, s)` (k: period index,
+    s: torch position [m]) or are the constants `torch_speed`, `wire_feed_rate`; robot
+    and plant advance in sub-steps of control_period / 5 until the torch reaches the path
+    end; then arc off, end_layer and `dwell` [s] of idle cooling. The plant is reset with
+    `seed`; the robot's path length must equal the plant's.
+    """
+    if abs(robot.params.length - plant.length) > 1e-9:
+        raise ValueError('robot path length %g m differs from the plant length %g m'
+                         % (robot.params.length, plant.length))
+    dt = control_period / SUBSTEPS_PER_PERIOD
+    max_periods = int(MAX_LAYER_TIME / control_period)
+    plant.reset(seed)
+    records, heights = [], []
+    sim_time = 0.0
+    wall0 = time.perf_counter()
+    for layer in range(n_layers):
+        direction = 1 if layer % 2 == 0 else -1
+        plant.start_layer(layer, direction)
+        robot.start_layer(layer, direction)
+        s0 = robot.s
+        rows = []
+        k = 0
+        while not robot.at_end:
+            if k >= max_periods:
+                raise RuntimeError('layer %d did not reach its end within %g s'
+                                   % (layer, MAX_LAYER_TIME))
+            if input_fn is None:
+                v_t, v_w = torch_speed, wire_feed_rate
+            else:
+                v_t, v_w = input_fn(layer, k, robot.s)
+            robot.set_speed(v_t)
+            for _ in range(SUBSTEPS_PER_PERIOD):
+                plant.step(dt, robot.s, robot.speed, v_w, True)
+                robot.step(dt)
+            k += 1
+            s = robot.s
+            back = min(SAMPLE_LAG, abs(s - s0))
+            top, width, prev = plant.surface(s - direction * back)
+            rows.append((k * control_period, s, v_t, v_w, top - prev, width,
+                         plant.temperature_proxy(s, direction)))
+        plant.end_layer()
+        plant.idle(dwell)
+        sim_time += k * control_period + dwell
+        heights.append(plant.height_map()[1])
+        cols = np.array(rows, dtype=float).reshape(-1, 7).T
+        records.append(LayerRecord(layer, direction, *cols))
+    wall_time = time.perf_counter() - wall0
+    return BuildResult(records, plant.height_map()[0], heights, plant.layer_height_maps(),
+                       plant.layer_width_maps(), sim_time, wall_time)
+
+
+def main(argv=None) -> None:
+    """Run the constant-input baseline build and print its SD table and speed."""
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    ap.add_argument('--layers', type=int, default=25)
+    ap.add_argument('--torch-speed', type=float, default=0.0075, help='m/s')
+    ap.add_argument('--wire-feed', type=float, default=0.0635, help='m/s')
+    ap.add_argument('--dwell', type=float, default=45.0, help='s between layers')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--preset', default=None, help='YAML preset file or name')
+    args = ap.parse_args(argv)
+    plant = ThinWallPlant.from_preset(args.preset)
+    result = run_open_loop_build(plant, SimRobot(), n_layers=args.layers,
+                                 torch_speed=args.torch_speed,
+                                 wire_feed_rate=args.wire_feed, dwell=args.dwell,
+                                 seed=args.seed)
+    print(result.stats_table())
+    print('simulated %.0f s of process in %.3f s wall: %.0fx real time'
+          % (result.sim_time, result.wall_time, result.real_time_factor))
+
+
+if __name__ == '__main__':
+    main()
