@@ -199,6 +199,10 @@ class BuildSequencer(Node):
         start_time = self._period_ceil(self.now() + 0.5)
         stats = []
         self.get_logger().info('build %s: %d layers, strategy %s' % (build_id, n_layers, strategy))
+        if not self._wait(lambda: 'geometry_controller' in {
+                i.node_name for i in self.get_subscriptions_info_by_topic(
+                    self._plan_pub.topic_name)}, 10.0, goal_handle):
+            self.get_logger().warn('no geometry_controller listens to the layer plan yet')
         for i in range(n_layers):
             direction = planner.direction(i)
             plan = LayerPlan()

@@ -5,6 +5,9 @@
   waam campaign  data collection: thin walls over the operating box, one bag per wall
   waam train     train a process model (and the log-log baseline) on bags or CSV
   waam ablation  train every structure and size, the paper's comparison tables
+  waam experiment  the paper's comparison: the four strategies build the same wall, a bag
+                 each, then the report
+  waam evaluate  recompute every figure and table of the report from bags alone
 """
 import argparse
 import datetime
@@ -276,6 +279,64 @@ def cmd_campaign(args) -> int:
     return 0 if all(r['success'] for r in results) else 1
 
 
+STRATEGY_ORDER = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+
+
+def cmd_experiment(args) -> int:
+    """The four strategies build the same wall through one graph; then the report."""
+    from waam_controller.report.evaluate import write_report
+    from waam_controller.report.bags import load_build
+    from waam_interfaces.action import BuildPart
+    strategies = [s for s in args.strategies.split(',') if s]
+    unknown = [s for s in strategies if s not in STRATEGY_ORDER]
+    if unknown:
+        print('waam experiment: unknown strategies %s' % unknown, file=sys.stderr)
+        return 2
+    day = datetime.date.today().isoformat()
+    run_dir = args.out or os.path.join('runs', 'experiment-%s-%s' % (day, '-'.join(strategies)))
+    os.makedirs(run_dir, exist_ok=True)
+    args.out = run_dir
+    bags = os.path.join(run_dir, 'bags')
+    if os.path.exists(bags) and os.listdir(bags):
+        print('waam experiment: %s is not empty' % bags, file=sys.stderr)
+        return 1
+    goals = [BuildPart.Goal(build_id='%02d-%s' % (i, s), strategy=s, n_layers=args.layers,
+                            dwell=args.dwell) for i, s in enumerate(strategies)]
+    env = _domain_env(args)
+    args.bag, args.split_bags = bags, True
+    graph = _start_graph(args, run_dir, env)
+    try:
+        results = run_build_goal(args, goals)
+    finally:
+        graph.stop()
+    if results is None:
+        return 1
+    builds = [load_build(os.path.join(bags, g.build_id)) for g in goals]
+    report_dir = os.path.join(run_dir, 'report')
+    from waam_model.defaults import DEFAULT_RNN, resolve
+    model = resolve(args.model, DEFAULT_RNN)
+    report = write_report(builds, report_dir, model_path=model, base_model_path=model)
+    print_sd_table(results)
+    print('report: %s' % os.path.join(report_dir, 'report.md'))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump({'run_dir': run_dir, 'bags': bags, 'report': report_dir,
+                       'builds': results}, f, indent=2)
+    return 0 if all(r['success'] for r in results) else 1
+
+
+def print_sd_table(results, out=sys.stdout) -> None:
+    """The paper's Table of layer-averaged height and width SD (mm), one row per build."""
+    out.write('%-14s %8s %8s %10s %10s %7s %7s\n' % ('strategy', 'height', 'width',
+                                                    'height(EX)', 'width(EX)', 'layers',
+                                                    'wall[s]'))
+    for r in results:
+        out.write('%-14s %8s %8s %10s %10s %7d %7.0f\n' % (
+            r['strategy'], _fmt(r['mean_height_sd']), _fmt(r['mean_width_sd']),
+            _fmt(r['mean_height_sd_ex']), _fmt(r['mean_width_sd_ex']), r['layers_done'],
+            r['wall_time']))
+
+
 def _graph_args(p):
     p.add_argument('--domain-id', type=int, default=None,
                    help='ROS_DOMAIN_ID of the graph (default: $ROS_DOMAIN_ID or a random one)')
@@ -329,6 +390,18 @@ def make_parser() -> argparse.ArgumentParser:
     from waam_model.tools import add_ablation_parser, add_train_parser
     add_train_parser(sub)
     add_ablation_parser(sub)
+    p = sub.add_parser('experiment', help="the paper's comparison of the four strategies")
+    _graph_args(p)
+    p.add_argument('--strategies', default=','.join(STRATEGY_ORDER),
+                   help='comma-separated, in build order (default: all four)')
+    p.add_argument('--layers', type=int, default=25, help='layers per wall')
+    p.add_argument('--dwell', type=float, default=45.0, help='s, inter-layer wait (sim time)')
+    p.add_argument('--timeout', type=float, default=3600.0, help='s (wall) per build')
+    p.add_argument('--storage', default='sqlite3', choices=('sqlite3', 'mcap'))
+    p.add_argument('--json', default=None, metavar='PATH', help='write the figures as JSON')
+    p.set_defaults(func=cmd_experiment)
+    from waam_controller.report.evaluate import add_evaluate_parser
+    add_evaluate_parser(sub)
     return parser
 
 

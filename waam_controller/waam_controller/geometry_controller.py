@@ -98,6 +98,7 @@ class GeometryController(Node):
         self.fallbacks = {}
         self._predictions = {}
         self._pending = None
+        self._early = None
         self._model_seen = False
         self.u_start = np.array(self.config.u_nominal, dtype=float)
         self._cmd_pub = self.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
@@ -147,14 +148,22 @@ class GeometryController(Node):
             self.strategy = make_strategy(name, self.config, loglog=self.loglog)
             self.u_start = self.strategy.reset_layer(self.config.u_nominal)
         self.last_command = None
+        if self._early is not None and self._early.layer == msg.layer:
+            self.on_boundary(self._early)
 
     def _on_torch(self, msg: TorchState) -> None:
         self.torch = msg
 
     def on_boundary(self, msg: WireFeedState) -> None:
         plan = self.plan
-        if not msg.arc_on or plan is None or msg.layer != plan.layer:
+        if not msg.arc_on:
             return
+        if plan is None or msg.layer != plan.layer:
+            # The plan of this layer may still be on its way (another topic): answer the
+            # boundary as soon as it arrives.
+            self._early = msg
+            return
+        self._early = None
         t_ns = to_ns(msg.header.stamp)
         if msg.period == 0 or self.last_command is None:
             u_prev = np.array(self.u_start, dtype=float)

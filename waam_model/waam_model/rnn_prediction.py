@@ -9,8 +9,6 @@ paper) or warm-started, by parameter. The per-tick path is the numpy export of t
 model (`core.fastpath`), a few microseconds, and never touches the disk: a new model
 version announced on `model_update` is loaded between layers.
 """
-import math
-
 import numpy as np
 from rclpy.node import Node
 from waam_common import qos
@@ -137,7 +135,7 @@ class RnnPrediction(Node):
         out.predicted_output = out.free_response
         out.state_norm = float(self.predictor.state_norm())
         out.model_version = self.info.version
-        out.valid = all(math.isfinite(v) for v in out.free_response + out.jacobian)
+        out.valid = bool(np.all(np.isfinite(ybar)) and np.all(np.isfinite(jac)))
         self._pub.publish(out)
         self.predictions += 1
 

@@ -1,0 +1,100 @@
+"""The recorder writes real rosbag2 bags that rosbags' AnyReader reads with every message
+intact, and a recorder killed with SIGKILL leaves a bag that opens and holds everything but
+at most the last second."""
+import os
+import signal
+import sys
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+from rclpy.node import Node  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, 'helpers'))
+from procs import Proc  # noqa: E402
+from test_executables import _command  # noqa: E402
+
+from conftest import next_domain_id  # noqa: E402
+from waam_common import qos  # noqa: E402
+from waam_common.bag_types import waam_typestore  # noqa: E402
+from waam_interfaces.msg import LayerPlan, ProcessCommand  # noqa: E402
+
+
+def _recorder(bag, domain, log, extra=()):
+    args = ['-p', 'use_sim_time:=false', '-p', 'bag_path:=%s' % bag,
+            '-p', 'discovery_period:=0.1', '-p', 'checkpoint_period:=0.5'] + list(extra)
+    proc = Proc(_command('waam_controller', 'bag_recorder', args), domain, log)
+    assert proc.wait_for('ready', 60.0), proc.output()
+    return proc
+
+
+def _publish(domain, duration, rate=100.0):
+    """Publish numbered ProcessCommands (and one latched plan); return (stamp, msg) sent."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = Node('bag_source', context=ctx)
+    pub = node.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
+    plan = node.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
+    plan.publish(LayerPlan(build_id='b1', layer=3, s=[0.0, 0.11], active=True))
+    end = time.monotonic() + 20.0
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        time.sleep(0.02)
+    assert pub.get_subscription_count() > 0, 'recorder never subscribed'
+    sent = []
+    t_end = time.monotonic() + duration
+    i = 0
+    while time.monotonic() < t_end:
+        m = ProcessCommand(torch_speed=0.001 * (i % 13), wire_feed_rate=0.05, layer=i,
+                           period=i, arc_on=True, direction=-1)
+        pub.publish(m)
+        sent.append((time.monotonic(), m))
+        i += 1
+        time.sleep(1.0 / rate)
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    return sent
+
+
+def _read(bag):
+    out = {}
+    with AnyReader([Path(bag)], default_typestore=waam_typestore()) as reader:
+        for conn, _, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    return out
+
+
+def test_recorded_bag_reads_back_intact(tmp_path):
+    domain = next_domain_id()
+    bag = str(tmp_path / 'bag')
+    rec = _recorder(bag, domain, str(tmp_path / 'rec.log'))
+    sent = _publish(domain, 1.5)
+    time.sleep(0.5)
+    assert rec.interrupt() == 0, rec.output()
+    got = _read(bag)
+    cmds = got['/process_command']
+    assert len(cmds) == len(sent)
+    for (_, m), r in zip(sent, cmds):
+        assert (r.torch_speed, r.wire_feed_rate, r.layer, r.period, r.arc_on, r.direction) == \
+            (m.torch_speed, m.wire_feed_rate, m.layer, m.period, m.arc_on, m.direction)
+    plan = got['/layer_plan'][0]
+    assert plan.build_id == 'b1' and list(plan.s) == [0.0, 0.11]
+
+
+def test_sigkill_leaves_a_readable_bag(tmp_path):
+    domain = next_domain_id()
+    bag = str(tmp_path / 'bag')
+    rec = _recorder(bag, domain, str(tmp_path / 'rec.log'))
+    sent = _publish(domain, 3.0)
+    killed_at = time.monotonic()
+    os.killpg(rec.proc.pid, signal.SIGKILL)
+    rec.proc.wait(10.0)
+    rec.close()
+    got = _read(bag)['/process_command']
+    # everything published more than 1 s before the kill is in the bag
+    due = [m for t, m in sent if t < killed_at - 1.0]
+    assert len(got) >= len(due) > 100
+    assert [m.period for m in got[:len(due)]] == [m.period for m in due]

@@ -1,0 +1,98 @@
+"""A short constant-input build through the real node graph on sim time (real rclpy nodes
+over DDS, the OSQP controller, the recorder): it completes, is recorded, every command lies
+within the bounds and the rate limits, and the lockstep loses no command."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+from rosbags.highlevel import AnyReader  # noqa: E402
+
+from conftest import next_domain_id  # noqa: E402
+from waam_common.bag_types import waam_typestore  # noqa: E402
+
+U_MIN, U_MAX = np.array([0.002, 0.0212]), np.array([0.015, 0.1058])
+DU_MAX = np.array([0.002, 0.00423])
+
+
+def run_build(tmp_path, strategy, layers=2, dwell=5.0, extra=()):
+    out = tmp_path / strategy
+    cmd = [sys.executable, '-m', 'waam_controller.cli', 'build', '--strategy', strategy,
+           '--layers', str(layers), '--dwell', str(dwell), '--out', str(out),
+           '--json', str(out) + '.json', '--domain-id', str(next_domain_id())] + list(extra)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    with open(str(out) + '.json') as f:
+        return json.load(f), out, proc.stdout
+
+
+def read_bag(path):
+    topics = {}
+    with AnyReader([Path(path)], default_typestore=waam_typestore()) as reader:
+        for conn, stamp, raw in reader.messages():
+            topics.setdefault(conn.topic, []).append((stamp, reader.deserialize(raw,
+                                                                                conn.msgtype)))
+    return topics
+
+
+def check_commands(topics, strategy):
+    """Every command in bounds, within the rate limit of its predecessor in the layer."""
+    cmds = [m for _, m in topics['/process_command']]
+    assert cmds
+    by_layer = {}
+    for m in cmds:
+        by_layer.setdefault(m.layer, []).append(m)
+    for layer, ms in by_layer.items():
+        ms.sort(key=lambda m: m.period)
+        assert [m.period for m in ms] == list(range(len(ms))), 'a period without command'
+        u = np.array([[m.torch_speed, m.wire_feed_rate] for m in ms])
+        assert np.all(np.isfinite(u))
+        assert np.all(u >= U_MIN - 1e-12) and np.all(u <= U_MAX + 1e-12)
+        assert np.all(np.abs(np.diff(u, axis=0)) <= DU_MAX + 1e-12)
+        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in ms]
+        assert np.allclose(np.diff(stamps), 0.1, atol=1e-6), 'commands on the 10 Hz grid'
+    return by_layer
+
+
+@pytest.fixture(scope='module')
+def baseline(tmp_path_factory):
+    return run_build(tmp_path_factory.mktemp('graph'), 'baseline')
+
+
+def test_baseline_build_completes_and_prints_table(baseline):
+    result, _, stdout = baseline
+    assert result['success'] and result['layers_done'] == 2
+    assert 'h_sd[mm]' in stdout and 'mean height SD' in stdout
+    for st in result['layers']:
+        assert 0.0 < st['height_sd'] < 0.002 and 0.0 < st['width_sd'] < 0.002
+        assert 0.0012 < st['mean_layer_height'] < 0.0026
+        assert 0.004 < st['mean_width'] < 0.0065
+        assert st['fallback_count'] == 0
+    assert all(code == 0 for code in result['exit_statuses'].values()), result['exit_statuses']
+
+
+def test_baseline_bag_holds_the_graph_and_safe_commands(baseline):
+    result, out, _ = baseline
+    topics = read_bag(result['bag'])
+    for name in ('/clock', '/process_command', '/wire_feed_state', '/torch_state',
+                 '/joint_states', '/line_profile', '/bead_geometry', '/layer_plan',
+                 '/layer_record', '/control_step', '/arc_state', '/temperature_proxy'):
+        assert topics.get(name), name
+    by_layer = check_commands(topics, 'baseline')
+    for ms in by_layer.values():  # constant input
+        assert all(m.torch_speed == 0.0075 and m.wire_feed_rate == 0.0635 for m in ms)
+    records = [m for _, m in topics['/layer_record']]
+    assert [r.stats.layer for r in records] == [0, 1]
+    for r in records:
+        assert len(r.s) == len(r.torch_speed) == len(r.layer_height) == len(by_layer[
+            r.stats.layer])
+        assert np.isfinite(np.asarray(r.layer_height)).mean() > 0.8
+    geoms = [m for _, m in topics['/bead_geometry'] if m.valid]
+    assert np.median([g.n_profiles for g in geoms]) == 25, 'laser lines lost'
+    log = open(os.path.join(out, 'logs', 'cell_sim.log')).read()
+    assert 'no command for period' not in log and 'not out within' not in log, log

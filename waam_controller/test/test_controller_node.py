@@ -1,0 +1,134 @@
+"""The geometry controller node through its real topics, with fake plan, boundaries,
+torch state and predictions: each strategy's path, and the safety invariants when the
+prediction is NaN, missing or stale."""
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+from waam_common import qos  # noqa: E402
+from waam_common.stamps import to_stamp  # noqa: E402
+from waam_controller.core.qp import ControllerConfig, OneStepQP  # noqa: E402
+from waam_controller.geometry_controller import GeometryController  # noqa: E402
+from waam_interfaces.msg import (ControlStep, LayerPlan, ModelPrediction,  # noqa: E402
+                                 ProcessCommand, TorchState, WireFeedState)
+from waam_model.core.loglog import LogLogModel  # noqa: E402
+
+U_MIN, U_MAX = np.array([0.002, 0.0212]), np.array([0.015, 0.1058])
+DU_MAX = np.array([0.002, 0.00423])
+J = [[-0.079, 0.0069], [-0.46, 0.062]]  # m per m/s, about the plant's at u*
+
+
+@pytest.fixture
+def loglog_file(tmp_path):
+    m = LogLogModel(alpha=[-0.33, 0.25, -4.9], beta=[-0.66, 0.75, -3.5])
+    return str(m.save(str(tmp_path / 'loglog.json')))
+
+
+class Rig:
+    def __init__(self, ros, strategy, params):
+        self.ros = ros
+        self.node = ros.make(GeometryController, dict({'use_sim_time': False,
+                                                       'prediction_timeout': 0.05}, **params))
+        f = self.fake = ros.fake()
+        self.cmds, self.steps, self.diags = [], [], []
+        f.create_subscription(ProcessCommand, 'process_command', self.cmds.append, qos.CONTROL)
+        f.create_subscription(ControlStep, 'control_step', self.steps.append, qos.CONTROL)
+        f.create_subscription(DiagnosticArray, 'diagnostics', self.diags.append, qos.CONTROL)
+        self.plan = f.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
+        self.wfs = f.create_publisher(WireFeedState, 'wire_feed_state', qos.CONTROL)
+        self.torch = f.create_publisher(TorchState, 'torch_state', qos.STATE)
+        self.pred = f.create_publisher(ModelPrediction, 'prediction', qos.CONTROL)
+        assert ros.spin_until(lambda: self.wfs.get_subscription_count() > 0
+                              and self.pred.get_subscription_count() > 0, 10.0)
+        grid = np.linspace(0.0, 0.11, 221)
+        self.plan.publish(LayerPlan(build_id='t', strategy=strategy, layer=0, n_layers=1,
+                                    direction=1, path_length=0.11, target_width=0.0052,
+                                    s=grid.tolist(), target_height=[0.0018] * 221,
+                                    previous_height=[0.0] * 221, active=True))
+        ros.spin_for(0.2)
+
+    def period(self, k, ybar=None, applied=None, s=None):
+        """Boundary of period k (and the prediction stamped t_k); return its command."""
+        stamp = to_stamp(k * 0.1)
+        self.torch.publish(TorchState(s=0.00075 * k if s is None else s, direction=1,
+                                      path_length=0.11, moving=True))
+        self.ros.spin_for(0.01)
+        last = self.cmds[-1].wire_feed_rate if self.cmds else 0.0
+        self.wfs.publish(WireFeedState(header=Header(stamp=stamp), period=k, arc_on=True,
+                                       applied=last if applied is None else applied))
+        if ybar is not None:
+            self.pred.publish(ModelPrediction(header=Header(stamp=stamp), period=k, valid=True,
+                                              free_response=ybar, jacobian=np.ravel(J),
+                                              model_version=1))
+        n, m = len(self.cmds), len(self.steps)
+        assert self.ros.spin_until(lambda: len(self.cmds) > n and len(self.steps) > m, 5.0), \
+            'no command'
+        cmd = self.cmds[-1]
+        assert cmd.header.stamp == stamp and cmd.period == k
+        return cmd
+
+
+def _check_invariants(cmds):
+    u = np.array([[c.torch_speed, c.wire_feed_rate] for c in cmds])
+    assert np.all(np.isfinite(u))
+    assert np.all(u >= U_MIN - 1e-12) and np.all(u <= U_MAX + 1e-12)
+    assert np.all(np.abs(np.diff(u, axis=0)) <= DU_MAX + 1e-12)
+
+
+def test_baseline_answers_each_boundary_with_u_star(ros):
+    rig = Rig(ros, 'baseline', {})
+    for k in range(5):
+        c = rig.period(k)
+        assert (c.torch_speed, c.wire_feed_rate) == (0.0075, 0.0635) and c.mode == 0
+
+
+def test_rnn_command_is_the_qp_solution(ros):
+    rig = Rig(ros, 'rnn', {})
+    qp = OneStepQP(ControllerConfig())
+    u_prev = np.array([0.0075, 0.0635])
+    for k in range(6):
+        ybar = [0.0016 + 0.0001 * k, 0.0055]
+        c = rig.period(k, ybar=ybar)
+        step = rig.steps[-1]
+        res = qp.solve(ybar, J, list(step.target), u_prev)
+        assert res.ok
+        assert [c.torch_speed, c.wire_feed_rate] == pytest.approx(list(res.u_next), abs=1e-9)
+        assert step.qp_status == 'solved' and not step.fallback_reason
+        u_prev = np.array([c.torch_speed, c.wire_feed_rate])
+    _check_invariants(rig.cmds)
+
+
+def test_loglog_strategy_inverts_the_static_model(ros, loglog_file):
+    rig = Rig(ros, 'loglog', {'loglog_path': loglog_file})
+    for k in range(8):
+        rig.period(k)
+    _check_invariants(rig.cmds)
+    assert rig.steps[-1].strategy == 'loglog' and not rig.steps[-1].fallback_reason
+
+
+@pytest.mark.parametrize('fault', ['nan', 'inf', 'missing', 'late'])
+def test_bad_or_missing_prediction_falls_back_safely(ros, fault):
+    rig = Rig(ros, 'rnn', {})
+    for k in range(3):
+        rig.period(k, ybar=[0.0018, 0.0052])
+    bad = {'nan': [math.nan, 0.0052], 'inf': [math.inf, -math.inf]}.get(fault)
+    for k in range(3, 8):
+        if fault == 'late':  # a prediction stamped for an older period only
+            rig.pred.publish(ModelPrediction(header=Header(stamp=to_stamp((k - 3) * 0.1)),
+                                             period=k - 3, valid=True,
+                                             free_response=[0.0018, 0.0052],
+                                             jacobian=np.ravel(J)))
+        c = rig.period(k, ybar=bad)
+        assert c.mode == ProcessCommand.MODE_FALLBACK_HOLD
+        assert rig.steps[-1].fallback_reason
+    _check_invariants(rig.cmds)
+    held = rig.cmds[2]
+    assert all((c.torch_speed, c.wire_feed_rate) == (held.torch_speed, held.wire_feed_rate)
+               for c in rig.cmds[3:])
+    assert ros.spin_until(lambda: rig.diags, 2.0)
+    assert 'fallback' in rig.diags[-1].status[0].message
+    assert sum(rig.node.fallbacks.values()) == 5

@@ -1,0 +1,6 @@
+"""Offline evaluation of build bags: the paper's tables and figures (ROS-free: no rclpy).
+
+:func:`waam_controller.report.bags.load_build` reads one build bag;
+:func:`waam_controller.report.evaluate.evaluate` computes the figures of Section IV and
+:func:`waam_controller.report.evaluate.write_report` writes them as Markdown, JSON and PNG.
+"""

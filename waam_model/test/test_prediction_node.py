@@ -1,0 +1,85 @@
+"""The prediction node, driven by fake period boundaries and commands on its real topics:
+one prediction per control period, stamped t_k, with ybar and J from the model, state reset
+at arc on, and the active model version latched."""
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+from waam_common import qos  # noqa: E402
+from waam_common.stamps import to_stamp  # noqa: E402
+from waam_interfaces.msg import ModelInfo, ModelPrediction, ProcessCommand, WireFeedState  # noqa
+from waam_model.core.fastpath import OnlinePredictor  # noqa: E402
+from waam_model.core.io import save_model  # noqa: E402
+from waam_model.core.models import make_model  # noqa: E402
+from waam_model.rnn_prediction import RnnPrediction  # noqa: E402
+
+NORM = {'u_mean': [0.0075, 0.0635], 'u_std': [0.003, 0.02],
+        'y_mean': [0.0018, 0.0052], 'y_std': [0.0004, 0.0008]}
+
+
+@pytest.fixture
+def model_file(tmp_path):
+    model = make_model('rnn', 8, norm=NORM, seed=3)
+    return str(save_model(model, str(tmp_path / 'rnn8'), {'version': 7})), model
+
+
+def _boundary(k, applied, arc=True, layer=0):
+    return WireFeedState(layer=layer, period=k, applied=applied, commanded=applied,
+                         arc_on=arc, header=_hdr(k))
+
+
+def _hdr(k):
+    from std_msgs.msg import Header
+    return Header(stamp=to_stamp(k * 0.1))
+
+
+def test_one_prediction_per_period_matching_the_model(ros, model_file):
+    path, model = model_file
+    ros.make(RnnPrediction, {'use_sim_time': False, 'model_path': path})
+    fake = ros.fake()
+    preds, infos = [], []
+    fake.create_subscription(ModelPrediction, 'prediction', preds.append, qos.CONTROL)
+    fake.create_subscription(ModelInfo, 'active_model', infos.append, qos.LATCHED)
+    cmd = fake.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
+    wfs = fake.create_publisher(WireFeedState, 'wire_feed_state', qos.CONTROL)
+    assert ros.spin_until(lambda: wfs.get_subscription_count() > 0 and infos, 10.0)
+    assert infos[-1].version == 7 and infos[-1].structure == 'rnn' and infos[-1].size == 8
+    ref = OnlinePredictor.from_model(model)
+    u = [(0.0075, 0.0635), (0.006, 0.0635), (0.006, 0.07), (0.009, 0.05)]
+    for k in range(4):
+        if k > 0:  # the command of period k-1, then the boundary that closes it
+            c = ProcessCommand(torch_speed=u[k][0], wire_feed_rate=u[k][1], arc_on=True,
+                               period=k - 1, header=_hdr(k - 1))
+            cmd.publish(c)
+            ros.spin_for(0.05)
+        wfs.publish(_boundary(k, u[k][1] if k > 0 else 0.0))
+        assert ros.spin_until(lambda: len(preds) == k + 1, 5.0)
+    for k, p in enumerate(preds):
+        assert p.period == k and p.header.stamp == to_stamp(k * 0.1) and p.valid
+        assert p.model_version == 7
+        if k == 0:  # x_0 = 0 at arc on, u_{-1} = nominal input
+            ref.reset()
+            ybar, jac = ref.predict(np.array([0.0075, 0.0635]))
+        else:
+            ybar, jac = ref.step(np.array(u[k]))
+        assert list(p.input_applied) == pytest.approx(list(u[k]) if k else [0.0075, 0.0635])
+        assert list(p.free_response) == pytest.approx(list(ybar), rel=1e-9)
+        assert list(p.jacobian) == pytest.approx(list(np.asarray(jac).ravel()), rel=1e-9)
+    # arc off, then a new layer: the state is reset again
+    wfs.publish(_boundary(5, 0.0, arc=False))
+    wfs.publish(_boundary(0, 0.0, layer=1))
+    assert ros.spin_until(lambda: len(preds) == 5, 5.0)
+    assert list(preds[-1].free_response) == pytest.approx(list(preds[0].free_response))
+
+
+def test_missing_model_file_publishes_nothing_and_keeps_running(ros, tmp_path):
+    node = ros.make(RnnPrediction, {'use_sim_time': False,
+                                    'model_path': str(tmp_path / 'none.pt')})
+    fake = ros.fake()
+    preds = []
+    fake.create_subscription(ModelPrediction, 'prediction', preds.append, qos.CONTROL)
+    wfs = fake.create_publisher(WireFeedState, 'wire_feed_state', qos.CONTROL)
+    assert ros.spin_until(lambda: wfs.get_subscription_count() > 0, 10.0)
+    wfs.publish(_boundary(0, 0.0))
+    ros.spin_for(0.3)
+    assert preds == [] and node.predictor is None
