@@ -8,6 +8,7 @@
   waam experiment  the paper's comparison: the four strategies build the same wall, a bag
                  each, then the report
   waam evaluate  recompute every figure and table of the report from bags alone
+  waam replay    play a recorded bag into the graph on its own clock
 """
 import argparse
 import datetime
@@ -402,6 +403,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_experiment)
     from waam_controller.report.evaluate import add_evaluate_parser
     add_evaluate_parser(sub)
+    from waam_controller.replay import add_replay_parser
+    add_replay_parser(sub)
     return parser
 
 

@@ -1,0 +1,121 @@
+"""A bag written directly with rosbags (as another tool would) replays through our nodes on
+its own clock: the prediction node, started with use_sim_time, predicts again for every
+recorded control period. Unknown types are skipped with a warning, broken bags refused."""
+import os
+import sys
+import threading
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+from rclpy.node import Node  # noqa: E402
+from rosbags.rosbag2 import Writer  # noqa: E402
+from rosbags.typesys import get_types_from_msg  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, 'helpers'))
+from procs import Proc, ros_env  # noqa: E402
+from test_executables import _command  # noqa: E402
+
+from conftest import next_domain_id  # noqa: E402
+from waam_common import qos  # noqa: E402
+from waam_common.bag_types import waam_typestore  # noqa: E402
+from waam_controller.replay import BagError, plan_replay, replay  # noqa: E402
+from waam_interfaces.msg import ModelPrediction  # noqa: E402
+
+N = 12
+
+
+def _write_bag(path, with_unknown=False):
+    store = waam_typestore()
+    if with_unknown:
+        store.register(get_types_from_msg('float64 x\n', 'other_msgs/msg/Thing'))
+    T = store.types
+    Header, Time = T['std_msgs/msg/Header'], T['builtin_interfaces/msg/Time']
+
+    def hdr(t):
+        return Header(stamp=Time(sec=int(t), nanosec=int(round((t % 1) * 1e9))), frame_id='')
+    with Writer(path, version=Writer.VERSION_LATEST) as w:
+        feed = w.add_connection('/wire_feed_state', 'waam_interfaces/msg/WireFeedState',
+                                typestore=store)
+        cmd = w.add_connection('/process_command', 'waam_interfaces/msg/ProcessCommand',
+                               typestore=store)
+        other = w.add_connection('/thing', 'other_msgs/msg/Thing', typestore=store) \
+            if with_unknown else None
+        for k in range(N):
+            t = 100.0 + 0.1 * k
+            m = T['waam_interfaces/msg/WireFeedState'](
+                header=hdr(t), layer=0, period=k, commanded=0.06, applied=0.06, clipped=False,
+                arc_on=True)
+            w.write(feed, int(t * 1e9), store.serialize_cdr(m, feed.msgtype))
+            c = T['waam_interfaces/msg/ProcessCommand'](
+                header=hdr(t), torch_speed=0.007, wire_feed_rate=0.06, arc_on=True, layer=0,
+                direction=1, period=k, mode=0)
+            w.write(cmd, int(t * 1e9) + 1000, store.serialize_cdr(c, cmd.msgtype))
+            if other is not None:
+                w.write(other, int(t * 1e9) + 2000,
+                        store.serialize_cdr(T['other_msgs/msg/Thing'](x=1.0), other.msgtype))
+
+
+@pytest.fixture
+def model_path(tmp_path):
+    from waam_model.core.io import save_model
+    from waam_model.core.models import make_model
+    return str(save_model(make_model('rnn', 4, seed=1), str(tmp_path / 'm'), {'version': 3}))
+
+
+def test_foreign_bag_replays_through_the_prediction_node(tmp_path, model_path):
+    bag = str(tmp_path / 'foreign')
+    _write_bag(bag, with_unknown=True)
+    domain = next_domain_id()
+    proc = Proc(_command('waam_model', 'rnn_prediction', ['-p', 'model_path:=' + model_path]),
+                domain, str(tmp_path / 'pred.log'))
+    assert proc.wait_for('ready', 60.0), proc.output()
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = Node('replay_probe', context=ctx)
+    got = []
+    node.create_subscription(ModelPrediction, 'prediction', got.append, qos.CONTROL)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    logs = []
+    old = os.environ.get('ROS_DOMAIN_ID')
+    os.environ.update(ros_env(domain))
+    try:
+        t = threading.Thread(target=lambda: logs.append(
+            replay(bag, rate=2.0, start_delay=1.5, log=logs.append)))
+        t.start()
+        end = time.monotonic() + 30.0
+        while t.is_alive() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        t.join(10.0)
+        end = time.monotonic() + 3.0
+        while len(got) < N and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        if old is None:
+            os.environ.pop('ROS_DOMAIN_ID', None)
+        else:
+            os.environ['ROS_DOMAIN_ID'] = old
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        status = proc.interrupt()
+    assert any('skipping /thing' in str(x) for x in logs), logs
+    assert logs[-1] == 2 * N  # every known message published
+    assert [p.period for p in got] == list(range(N)), [p.period for p in got]
+    assert all(p.valid and p.model_version == 3 for p in got)
+    assert got[0].header.stamp.sec == 100
+    assert status == 0
+
+
+def test_broken_bags_are_refused(tmp_path):
+    with pytest.raises(BagError, match='cannot open bag'):
+        plan_replay(str(tmp_path / 'nothing-here'))
+    bag = str(tmp_path / 'trunc')
+    _write_bag(bag)
+    db = [f for f in os.listdir(bag) if f.endswith('.db3')][0]
+    with open(os.path.join(bag, db), 'r+b') as f:
+        f.truncate(1000)
+    with pytest.raises(BagError, match='cannot open bag'):
+        plan_replay(bag)

@@ -1,0 +1,143 @@
+"""`waam replay`: play a recorded rosbag2 bag into the graph on its own clock.
+
+Publishes the bag's messages (serialized, unchanged) on their topics at the recorded
+pace times `--rate`, with `/clock` driven from the bag's timestamps, so nodes running with
+use_sim_time (the prediction node, the controller, ...) run again on recorded data:
+open-loop re-prediction with another model, a fine-tuning schedule tried offline. Any
+rosbag2 bag with our message types works, including one recorded with `ros2 bag record`
+on a real cell. Topics whose type this installation does not know are skipped with a
+warning; a bag that cannot be read is refused with a clear error.
+"""
+import importlib
+import sys
+import time
+from pathlib import Path
+
+from rosbags.highlevel import AnyReader
+
+from waam_common.bag_types import waam_typestore
+
+# Not replayed by default: the clock is regenerated, and these are the graph's own.
+DEFAULT_EXCLUDE = ('/clock', '/rosout', '/parameter_events')
+
+
+class BagError(ValueError):
+    """The bag cannot be replayed (missing, truncated, no messages)."""
+
+
+def message_class(type_name: str):
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module('%s.%s' % (pkg, kind)), name)
+
+
+def plan_replay(path: str, topics=None, exclude=DEFAULT_EXCLUDE, remaps=None):
+    """Open the bag; return (reader, {topic: (out_topic, class, type)}, skipped dict)."""
+    try:
+        reader = AnyReader([Path(path)], default_typestore=waam_typestore())
+        reader.open()
+    except Exception as err:  # rosbags raises several types for unreadable bags
+        raise BagError('cannot open bag %s: %s' % (path, err))
+    remaps = remaps or {}
+    plan, skipped = {}, {}
+    for conn in reader.connections:
+        name = conn.topic
+        if name in plan or name in skipped:
+            continue
+        if (topics and name not in topics and name.lstrip('/') not in topics) or \
+                name in exclude:
+            continue
+        try:
+            cls = message_class(conn.msgtype)
+        except (ImportError, AttributeError, ValueError):
+            skipped[name] = 'unknown message type %s' % conn.msgtype
+            continue
+        out = remaps.get(name, remaps.get(name.lstrip('/'), name))
+        plan[name] = (out, cls, conn.msgtype)
+    return reader, plan, skipped
+
+
+def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = False,
+           clock: bool = True, start_delay: float = 1.0, log=print) -> int:
+    """Play the bag; returns the number of messages published."""
+    import rclpy
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from waam_common import qos
+    from waam_common.stamps import to_stamp
+    reader, plan, skipped = plan_replay(path, topics, remaps=remaps)
+    for name, why in sorted(skipped.items()):
+        log('replay: skipping %s (%s)' % (name, why))
+    if not plan:
+        reader.close()
+        raise BagError('bag %s has no topic this installation can replay' % path)
+    rclpy.init()
+    node = Node('bag_replay')
+    pubs = {t: node.create_publisher(cls, out, _qos_of(reader, t))
+            for t, (out, cls, _) in plan.items()}
+    clock_pub = node.create_publisher(Clock, '/clock', qos.CLOCK) if clock else None
+    conns = [c for c in reader.connections if c.topic in plan]
+    sent = 0
+    try:
+        time.sleep(start_delay)  # let subscribers match
+        while True:
+            wall0 = bag0 = None
+            for conn, stamp, raw in reader.messages(connections=conns):
+                if bag0 is None:
+                    wall0, bag0 = time.monotonic(), stamp
+                due = wall0 + (stamp - bag0) * 1e-9 / rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                if clock_pub is not None:
+                    clock_pub.publish(Clock(clock=to_stamp(stamp * 1e-9)))
+                pubs[conn.topic].publish(bytes(raw))
+                sent += 1
+            if not loop:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        reader.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return sent
+
+
+def _qos_of(reader, topic):
+    """Latched topics stay latched in the replay; the rest reliable, deep enough."""
+    from waam_common import qos
+    names = ('layer_plan', 'layer_record', 'active_model', 'model_update', 'arc_state')
+    return qos.LATCHED if topic.lstrip('/') in names else qos.RELIABLE_SENSOR
+
+
+def add_replay_parser(sub):
+    p = sub.add_parser('replay', help='play a recorded bag into the graph on its own clock')
+    p.add_argument('bag', help='rosbag2 bag folder')
+    p.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    p.add_argument('--topics', nargs='*', default=None, help='only these topics')
+    p.add_argument('--remap', nargs='*', default=[], metavar='FROM:=TO',
+                   help='publish topic FROM as TO')
+    p.add_argument('--loop', action='store_true', help='start over at the end')
+    p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    p.set_defaults(func=cmd_replay)
+    return p
+
+
+def cmd_replay(args) -> int:
+    remaps = {}
+    for r in args.remap:
+        src, sep, dst = r.partition(':=')
+        if not sep or not src or not dst:
+            print('waam replay: bad remap %r (FROM:=TO)' % r, file=sys.stderr)
+            return 2
+        remaps[src] = dst
+    if args.rate <= 0:
+        print('waam replay: --rate must be > 0', file=sys.stderr)
+        return 2
+    try:
+        n = replay(args.bag, args.rate, args.topics, remaps, args.loop, not args.no_clock)
+    except BagError as err:
+        print('waam replay: %s' % err, file=sys.stderr)
+        return 1
+    print('replayed %d messages from %s' % (n, args.bag))
+    return 0
