@@ -28,6 +28,8 @@ PARAMS = [
           '(layer_plan build_id) goes into bag_path/<build_id>'),
     Param('storage', 'sqlite3', 'rosbag2 storage', choices=tuple(STORAGES)),
     Param('topics', [''], 'topics to record ([""]: every topic of the graph)'),
+    Param('repeat_latched', ['/layer_plan', '/active_model', '/model_update', '/arc_state'],
+          'state topics whose last message starts every new bag (split_by_build)'),
     Param('discovery_period', 0.5, 's (wall) between looks for new topics', 0.05, 60.0),
     Param('checkpoint_period', 1.0, 's (wall) between commits (sqlite3)', 0.05, 60.0),
 ]
@@ -120,7 +122,7 @@ class BagRecorder(Node):
                           else DurabilityPolicy.VOLATILE)
 
     def _write(self, topic: str, type_name: str, data: bytes, latched: bool) -> None:
-        if latched:
+        if latched and topic in self.p['repeat_latched']:
             self._latched[topic] = (type_name, data)
         if self.writer is not None:
             self.writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)

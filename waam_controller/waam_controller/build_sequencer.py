@@ -136,7 +136,7 @@ class BuildSequencer(Node):
                 return True
             if goal is not None and goal.is_cancel_requested:
                 return False
-            time.sleep(0.002)
+            time.sleep(0.01)
         return predicate()
 
     def _call(self, client, request):
@@ -254,6 +254,7 @@ class BuildSequencer(Node):
             self._wait(lambda: self.now() >= t_off + min(1.0, dwell), p['layer_timeout'])
             self._recording = False
             record, st = self._record(i, direction, length, strategy)
+            record.build_id = build_id
             self._record_pub.publish(record)
             stats.append(st)
             prev = PreviousLayer(record.s, record.total_height)
@@ -329,7 +330,7 @@ class BuildSequencer(Node):
             layer, direction, length, gs, [g.total_height for g in geoms],
             [g.width for g in geoms], rec.layer_height, rec.predicted_layer_height,
             rec.predicted_width, temps, sum(1 for x in steps if x.fallback_reason),
-            self.p['edge_exclusion'])
+            self.p['edge_exclusion'], period_width=rec.width)
         rec.stats = to_msg(st)
         return rec, st
 

@@ -1,6 +1,7 @@
 # Everything recorded for one layer, sampled once per control period, aligned by the torch
 # path position s (Section II.B). Arrays have equal length. SI units (REP 103).
 std_msgs/Header header        # stamp: time the layer was closed
+string build_id               # the build the layer belongs to
 string strategy               # baseline, loglog, rnn or rnn_adaptive
 uint32 model_version          # model version active during the layer
 float64[] s                   # m, torch path position at the end of each control period

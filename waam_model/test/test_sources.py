@@ -30,7 +30,7 @@ def layer_record(store, q, stamp_s=1):
     header = t['std_msgs/msg/Header'](
         stamp=t['builtin_interfaces/msg/Time'](sec=stamp_s, nanosec=0), frame_id='world')
     return t[RECORD](
-        header=header, strategy='baseline', model_version=0, s=q.s.copy(),
+        header=header, build_id=q.build, strategy='baseline', model_version=0, s=q.s.copy(),
         torch_speed=q.u[:, 0].copy(), wire_feed_rate=q.u[:, 1].copy(),
         layer_height=q.y[:, 0].copy(), width=q.y[:, 1].copy(), total_height=nan,
         predicted_layer_height=nan, predicted_width=nan, target_layer_height=nan,

@@ -120,6 +120,8 @@ class CellSim(Node):
         self._wall0 = time.monotonic()
         self._arc = False
         self._hold_ns = None            # do not pass this time before arc on (layer start)
+        self._clock_msg = None
+        self._clock_wall = 0.0
 
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK)
         self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy', qos.CONTROL)
@@ -158,6 +160,9 @@ class CellSim(Node):
             if msg.layer == 0:
                 self.plant.reset(self.seed)
         self.robot.on_plan(msg)
+        # Report the new torch position at once: the sequencer waits for it, and the clock
+        # may stand still (layer start) until the arc goes on.
+        self.robot.publish_state(to_stamp(self.k * self.period_ns * 1e-9), force=True)
         if msg.active:
             self.plant.start_layer(msg.layer, 1 if msg.direction >= 0 else -1)
             start = int(round(msg.start_time * 1e9))
@@ -177,12 +182,15 @@ class CellSim(Node):
     # --- the loop -----------------------------------------------------------------------
     def _run(self) -> None:
         wall_end = time.monotonic() + 0.02  # stay responsive to callbacks
+        if self.paused:
+            self._refresh_clock()
         while not self.paused and time.monotonic() < wall_end:
             if self.rtf > 0.0 and not self.power.arc_on:
                 if self.k * self.period_ns * 1e-9 > self.rtf * (time.monotonic() - self._wall0):
                     return
             if self._hold_ns is not None and not self.power.arc_on:
                 if self.k * self.period_ns >= self._hold_ns:
+                    self._refresh_clock()
                     return  # the layer is due to start: the clock waits for arc on
             elif self._hold_ns is not None:
                 self._hold_ns = None
@@ -190,6 +198,7 @@ class CellSim(Node):
                 self._begin_period()
             if self.layer_in_progress and not self._processing_done():
                 if time.monotonic() - self._wait_since < self.timeout:
+                    self._refresh_clock()
                     return
                 self.processing_timeouts += 1
                 self._scanned.clear()
@@ -199,6 +208,7 @@ class CellSim(Node):
                 cmd = self._commands.get(self.k * self.period_ns)
                 if cmd is None:
                     if time.monotonic() - self._wait_since < self.timeout:
+                        self._refresh_clock()
                         return
                     self.missed_commands += 1
                     self._report(DiagnosticStatus.WARN, 'no command for period %d of layer %d '
@@ -281,6 +291,14 @@ class CellSim(Node):
         m = ClockMsg()
         m.clock = stamp
         self._clock_pub.publish(m)
+        self._clock_msg = m
+        self._clock_wall = time.monotonic()
+
+    def _refresh_clock(self) -> None:
+        """While the clock stands, repeat it now and then: /clock is best effort."""
+        if self._clock_msg is not None and time.monotonic() - self._clock_wall > 0.05:
+            self._clock_pub.publish(self._clock_msg)
+            self._clock_wall = time.monotonic()
 
     def _publish_temperature(self, stamp, s, direction) -> None:
         m = Temperature()

@@ -39,13 +39,15 @@ def _mean(x: np.ndarray) -> float:
 
 def layer_statistics(layer: int, direction: int, length: float, s, total_height, width,
                      layer_height=(), predicted_dh=(), predicted_w=(), temperature=(),
-                     fallback_count: int = 0, edge_exclusion: float = 0.005) -> LayerStatistics:
+                     fallback_count: int = 0, edge_exclusion: float = 0.005,
+                     period_width=None) -> LayerStatistics:
     """SD of the wall height h(s) and of the width w(s) over one layer.
 
     `s` (m) is the absolute path position of each sample; the `*_ex` values leave out
     `edge_exclusion` metres at each arc on/off end (the paper excludes 5 mm). Prediction
     errors compare `predicted_*` with the measured `layer_height` and `width` sample by
-    sample. Non-finite samples are ignored.
+    sample (`period_width`, when given, is the width sampled like the predictions, for
+    when `width` holds the geometry samples of the SDs). Non-finite samples are ignored.
     """
     s = np.asarray(s, dtype=float)
     h = np.asarray(total_height, dtype=float)
@@ -55,7 +57,8 @@ def layer_statistics(layer: int, direction: int, length: float, s, total_height,
     pdh = np.asarray(predicted_dh, dtype=float)
     pw = np.asarray(predicted_w, dtype=float)
     dh_mae = _mean(np.abs(pdh - dh)) if pdh.size == dh.size and dh.size else math.nan
-    w_mae = _mean(np.abs(pw - w)) if pw.size == w.size and w.size else math.nan
+    wp = w if period_width is None else np.asarray(period_width, dtype=float)
+    w_mae = _mean(np.abs(pw - wp)) if pw.size == wp.size and wp.size else math.nan
     return LayerStatistics(
         layer=int(layer), direction=int(direction),
         height_sd=_sd(h), width_sd=_sd(w), height_sd_ex=_sd(h[inner]),

@@ -30,6 +30,7 @@ import sqlite3
 import struct
 from typing import Dict, List, Union
 
+import apsw
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
@@ -49,7 +50,6 @@ STATS_FIELDS = ('layer', 'direction', 'height_sd', 'width_sd', 'height_sd_ex', '
                 'w_prediction_mae', 'temperature_sd', 'fallback_count')
 
 LAYER_RECORD = 'waam_interfaces/msg/LayerRecord'
-LAYER_STATS = 'waam_interfaces/msg/LayerStats'
 MODEL_INFO = 'waam_interfaces/msg/ModelInfo'
 # topic -> (type, fields read); a topic of another type or a definition lacking a field is
 # an error
@@ -72,11 +72,11 @@ READ = {
 KNOWN = ('/process_command', '/prediction', '/clock', '/torch_state', '/joint_states',
          '/line_profile', '/wire_feed_state', '/arc_state', '/rosout', '/parameter_events')
 
-# what rosbags, sqlite3 and the CDR decoder raise on a damaged bag or on data that does not
-# match its message definition
-_READ_ERRORS = (AnyReaderError, ReaderError, SerdeError, TypesysError, sqlite3.Error, OSError,
-                struct.error, EOFError, KeyError, IndexError, TypeError, ValueError,
-                AssertionError)
+# what rosbags, its SQLite layer (apsw), the mcap reader and the CDR decoder raise on a
+# damaged bag or on data that does not match its message definition
+_READ_ERRORS = (AnyReaderError, ReaderError, SerdeError, TypesysError, apsw.Error,
+                sqlite3.Error, OSError, struct.error, EOFError, KeyError, IndexError,
+                TypeError, ValueError, AssertionError)
 
 
 class BagError(ValueError):
@@ -197,7 +197,7 @@ def _array(values) -> np.ndarray:
 
 
 class _Collector:
-    """Accumulates the deserialised messages of one bag in bag order."""
+    """The deserialised messages of one bag, collected in bag order."""
 
     def __init__(self):
         self.records = []                        # (time ns, LayerRecord)

@@ -154,8 +154,29 @@ def read_bag_sequences(bag_path: PathLike, topic: str = 'layer_record') -> List[
                              f'{type(exc).__name__}: {exc}') from exc
     finally:
         reader.close()
-    seqs = [_record_to_sequence(m, build, where) for m in msgs]
+    seqs = [_record_to_sequence(m, getattr(m, 'build_id', '') or build, where)
+            for m in _own_records(msgs)]
     return [q for q in seqs if len(q) > 0]
+
+
+def _own_records(msgs):
+    """The layer records of this bag's build(s), each (build, layer) once.
+
+    Records carry their build id; a bag split at a build change may still hold the tail of
+    the previous build, which then keeps its own id. Records written without a build id
+    (older bags) are taken from the bag's first layer-0 record on, since what comes before
+    it belongs to the build recorded before. A record repeated verbatim is taken once.
+    """
+    if msgs and not any(getattr(m, 'build_id', '') for m in msgs):
+        first = next((i for i, m in enumerate(msgs) if int(m.stats.layer) == 0), 0)
+        msgs = msgs[first:]
+    seen, out = set(), []
+    for m in msgs:
+        key = (getattr(m, 'build_id', ''), int(m.stats.layer))
+        if key not in seen:
+            seen.add(key)
+            out.append(m)
+    return out
 
 
 def _sources_of(item: str) -> List[Tuple[str, Path]]:
