@@ -55,7 +55,7 @@ MISS is a result, not a failure), 1 when a section raised (its error is in the J
    (runs/campaign-default/bags through ``waam_model.data.load_sequences``) if present,
    else on synthetic data of the size of a default campaign (63 layers of 300 samples),
    and the time of 5000 epochs, with 1 torch thread and with the default thread count side
-   by side (extrapolated from a time-capped run of up to 200 epochs, in chunks of 20,
+   by side (extrapolated from a time-capped run of up to 200 epochs, in chunks of <= 20,
    unless ``--train-epochs N``: N epochs in one call, 5000 gives the actual time); fine-tuning
    between layers (``core.finetune.finetune`` on one layer of about 150 samples with the
    settings of the installed model_adapter.yaml, its torch thread count included).
@@ -90,8 +90,8 @@ JSON keys (times in s, memory in bytes, rates as factors; STATS is
                results [{structure, size, torch STATS, numpy STATS, ratio_mean, ratio_p50}]}
     tick      {ticks, builds, layers, torch_threads, numpy STATS, numpy_predict STATS,
                numpy_control STATS, numpy_qp_solve STATS, torch STATS, torch_predict STATS,
-               ratio_p50, ratio_p99, jacobian_max_diff, qp_status {status: count}, reasons {reason: count},
-               target_p99_s, pass}
+               ratio_p50, ratio_p99, jacobian_max_diff, qp_status {status: count},
+               reasons {reason: count}, target_p99_s, pass}
     e2e       {domain_id, periods, warmup, latency STATS, prediction_latency STATS,
                interarrival {n, mean, sd, max_dev}, boundary_loop {n, sd, max_dev},
                missing, fallback_commands, model_path, note, target_p99_s, pass}
@@ -213,6 +213,10 @@ def _ms(x, digits=3) -> str:
 
 def _us(x, digits=1) -> str:
     return 'n/a' if x is None or not math.isfinite(x) else '%.*f' % (digits, 1e6 * x)
+
+
+def _num(x, digits=1) -> str:
+    return 'n/a' if x is None or not math.isfinite(x) else '%.*f' % (digits, x)
 
 
 def _mb(x) -> str:
@@ -773,30 +777,36 @@ def graph_build_finish(h: dict, timeout: float = 1500.0) -> dict:
     if os.path.exists(h['json']):
         with open(h['json']) as f:
             res = json.load(f)
-    seq = _yaml_params('waam_controller:build_sequencer.yaml')
-    cfg = controller_config()
-    layers, dwell, record = h['layers'], h['dwell'], h['record']
-    sim = layers * float(seq.get('length', 0.11)) / cfg.u_nominal[0] + (layers - 1) * dwell
-    wall = float(res.get('wall_time', float('nan')))
-    out = {'layers': layers, 'dwell': dwell, 'record': record, 'returncode': proc.returncode,
-           'success': bool(res.get('success', False)), 'layers_done': res.get('layers_done', 0),
-           'wall_build_s': wall, 'wall_total_s': wall_total,
-           'startup_s': wall_total - wall if math.isfinite(wall) else float('nan'),
-           'sim_time_s': sim,
-           'sim_time_source': 'formula: layers * L_path / v_T + (layers - 1) * dwell '
-                              '(L_path from build_sequencer.yaml, v_T = nominal_input of '
-                              'geometry_controller.yaml, held by the baseline)',
-           'rtf': sim / wall if wall and math.isfinite(wall) else float('nan'),
-           'layer_done_s': _layer_times(text), 'command': ' '.join(h['cmd']),
-           'log': h['log']}
+    out = _graph_figures(res, h['layers'], h['dwell'], h['record'], _layer_times(text),
+                         wall_total, proc.returncode)
+    out.update({'command': ' '.join(h['cmd']), 'log': h['log']})
     if proc.returncode != 0:
         out['error'] = text[-2000:]
-    if record:
+    if h['record']:
         out['bag'] = res.get('bag')
         out['bag_sim_time_s'] = _bag_duration(res.get('bag'))
-        bs = out['bag_sim_time_s']
+        bs, wall = out['bag_sim_time_s'], out['wall_build_s']
         out['rtf_bag'] = bs / wall if bs and math.isfinite(wall) else float('nan')
     return out
+
+
+def _graph_figures(res, layers, dwell, record, layer_times, wall_total, returncode) -> dict:
+    """Figures of a graph build from its result dict (that of `waam build --json`)."""
+    seq = _yaml_params('waam_controller:build_sequencer.yaml')
+    cfg = controller_config()
+    sim = layers * float(seq.get('length', 0.11)) / cfg.u_nominal[0] + (layers - 1) * dwell
+    wall = float(res.get('wall_time', float('nan')))
+    return {'layers': layers, 'dwell': dwell, 'record': record, 'returncode': returncode,
+            'success': bool(res.get('success', False)),
+            'layers_done': res.get('layers_done', 0),
+            'wall_build_s': wall, 'wall_total_s': wall_total,
+            'startup_s': wall_total - wall if math.isfinite(wall) else float('nan'),
+            'sim_time_s': sim,
+            'sim_time_source': 'formula: layers * L_path / v_T + (layers - 1) * dwell '
+                               '(L_path from build_sequencer.yaml, v_T = nominal_input of '
+                               'geometry_controller.yaml, held by the baseline)',
+            'rtf': sim / wall if wall and math.isfinite(wall) else float('nan'),
+            'layer_done_s': layer_times}
 
 
 def _bag_duration(path):
@@ -845,11 +855,13 @@ def bench_sim(b: Bench) -> dict:
     g['target'] = GRAPH_RTF_TARGET
     g['pass'] = bool(g['success'] and g['rtf'] >= GRAPH_RTF_TARGET)
     out['graph'] = g
-    print('  node graph, no bag: %d layers, %.0f s simulated in %.1f s of build (+ %.1f s '
-          'start-up), exit %d' % (lg, g['sim_time_s'], g['wall_build_s'], g['startup_s'],
-                                  g['returncode']))
-    b.check('sim', 'node-graph build real-time factor (%d layer%s, no bag)'
-            % (lg, 's' if lg > 1 else ''), g['rtf'], 'x', '>= 20x', g['pass'],
+    print('  node graph, no bag: %d layer(s), %.0f s simulated in %.1f s of build (+ %s s '
+          'start-up), exit %d%s' % (lg, g['sim_time_s'], g['wall_build_s'],
+                                    _num(g['startup_s']), g['returncode'],
+                                    ('; ' + g['note']) if g.get('note') else ''))
+    b.check('sim', 'node-graph build real-time factor (%d layer%s, no bag%s)'
+            % (lg, 's' if lg > 1 else '', ', quick' if b.quick else ''), g['rtf'], 'x',
+            '>= 20x', g['pass'],
             shown='%.1fx' % g['rtf'])
     # graph, recording on: as many layers as the budget allows
     remaining = b.budget - b.elapsed()
@@ -1001,11 +1013,13 @@ def _timed_training(model, tr, va, threads, max_epochs, max_seconds, chunk) -> d
     if max_epochs >= 5000 or not math.isfinite(max_seconds):
         secs = train(model, tr, va, epochs=max_epochs, progress=False, log_every=10).seconds
         done = max_epochs
+    n = min(2, max_epochs)  # a first short chunk tells the speed; then fill the cap
     while done < max_epochs and secs < max_seconds:
-        n = min(chunk, max_epochs - done)
         secs += train(model, tr, va, epochs=n, progress=False, log_every=10,
                       restore_best=False).seconds
         done += n
+        per = secs / done
+        n = int(min(chunk, max_epochs - done, max(1, (max_seconds - secs) // per)))
     per = secs / done
     return {'torch_threads': threads, 'epochs_run': done, 'seconds': secs, 'per_epoch_s': per,
             'epochs_5000_s': secs if done == 5000 else per * 5000,
@@ -1059,8 +1073,12 @@ def bench_memory(b: Bench) -> dict:
     if info['source'] != 'shipped':
         overrides['rnn_prediction'] = {'model_path': info['path']}
         overrides['model_adapter']['model_path'] = info['path']
-    graph = Graph(default_graph(sim=True, record=True), os.path.join(run, 'logs'), b.ros_env(),
-                  overrides=overrides)
+    record = not b.quick
+    if not record:
+        del overrides['bag_recorder']
+    strategy = 'baseline' if b.quick else 'rnn'
+    graph = Graph(default_graph(sim=True, record=record), os.path.join(run, 'logs'),
+                  b.ros_env(), overrides=overrides)
     graph.start()
     procs = {}
     short = {}
@@ -1085,8 +1103,8 @@ def bench_memory(b: Bench) -> dict:
                 stop.wait(0.5)
         th = threading.Thread(target=sampler, daemon=True)
         th.start()
-        args = argparse.Namespace(startup_timeout=60.0, timeout=600.0, strategy='rnn',
-                                  layers=1, dwell=5.0, build_id='bench-memory')
+        args = argparse.Namespace(startup_timeout=60.0, timeout=600.0, strategy=strategy,
+                                  layers=1, dwell=45.0, build_id='bench-memory')
         old = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
         os.environ['ROS_DOMAIN_ID'] = str(b.domain_id)
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -1103,8 +1121,17 @@ def bench_memory(b: Bench) -> dict:
                     os.environ[k] = v
         short = {'success': bool(result and result['success']),
                  'wall_s': time.monotonic() - t0,
-                 'layers_done': result['layers_done'] if result else 0, 'strategy': 'rnn',
-                 'layers': 1}
+                 'layers_done': result['layers_done'] if result else 0, 'strategy': strategy,
+                 'layers': 1, 'record': record}
+        if b.quick:
+            b.quick_graph = _graph_figures(result or {}, 1, 45.0, False, _layer_times(
+                buf.getvalue()), float('nan'), 0 if short['success'] else 1)
+            b.quick_graph.update({
+                'command': 'the short run of section 6: a 1-layer baseline build goal '
+                           '(waam_controller.cli.run_build_goal) through '
+                           'Graph(default_graph(sim=True, record=False))',
+                'note': 'quick mode: from the memory section\'s run, no `waam build` '
+                        'subprocess; start-up not timed'})
         time.sleep(0.5)
         stop.set()
         th.join(5.0)
@@ -1132,10 +1159,10 @@ def bench_memory(b: Bench) -> dict:
     for name, p in procs.items():
         print('  %-20s %10s %10s %10s %6s %8s  %s' % (
             name, _mb(p['rss_start']), _mb(p.get('rss_after')), _mb(p['rss_peak']),
-            'yes' if p['torch_mapped'] else 'no', {True: 'torch', False: 'no', None: '?'}[
+            'yes' if p['torch_mapped'] else 'no', {True: 'torch', False: 'no', None: '-'}[
                 imports.get(NODE_MODULES.get(name))], ', '.join(p['nodes'])))
-    print('  short run: 1-layer build goal (rnn), success %s, %.1f s'
-          % (short.get('success'), short.get('wall_s', float('nan'))))
+    print('  short run: 1-layer build goal (%s), success %s, %.1f s'
+          % (strategy, short.get('success'), short.get('wall_s', float('nan'))))
     for name in LIGHT_NODES:
         p = procs.get(name, {})
         b.check('memory', '%s peak RSS, no torch' % name, p.get('rss_peak', float('nan')),
@@ -1299,21 +1326,24 @@ def _md_sim(w, r):
       'target | result |')
     w('|---|---|---|---|---|---|---|---|')
     g = r['graph']
-    w('| no bag (`--no-bag`) | %d | %.0f | %.1f | %.1f | %.1fx | >= 20x | %s |' % (
-        g['layers'], g['sim_time_s'], g['wall_build_s'], g['startup_s'], g['rtf'],
+    w('| no bag (`--no-bag`) | %d | %.0f | %.1f | %s | %.1fx | >= 20x | %s |' % (
+        g['layers'], g['sim_time_s'], g['wall_build_s'], _num(g['startup_s']), g['rtf'],
         _word(g['pass'])))
     gr = r.get('graph_recording') or {}
     if 'skipped' in gr:
         w('')
         w('Recording on: skipped (%s).' % gr['skipped'])
     elif gr:
-        w('| recording on (default) | %d | %.0f (bag: %s) | %.1f | %.1f | %.1fx | - | - |' % (
+        w('| recording on (default) | %d | %.0f (bag: %s) | %.1f | %s | %.1fx | - | - |' % (
             gr['layers'], gr['sim_time_s'], '%.0f' % gr['bag_sim_time_s']
-            if gr.get('bag_sim_time_s') else 'n/a', gr['wall_build_s'], gr['startup_s'],
-            gr['rtf']))
+            if gr.get('bag_sim_time_s') else 'n/a', gr['wall_build_s'],
+            _num(gr['startup_s']), gr['rtf']))
         w('')
         w('Recording costs %.2fx the wall time of the no-bag build over the same %d layer(s) '
           '(%s).' % (gr['wall_ratio_vs_nobag'], gr['compared_layers'], gr['note']))
+    if g.get('note'):
+        w('')
+        w('No-bag build: %s (%s).' % (g['note'], g['command']))
     if g.get('error'):
         w('')
         w('The no-bag build failed: ```%s```' % g['error'][-500:])
@@ -1325,9 +1355,20 @@ def _md_training(w, r):
         d['source'], d['n_layers'], d['n_samples'], d['n_train'], d['n_val'], d['note']))
     w('')
     w('Size-16 RNN, `core.training.train` (Adam, full batch, validation every 10 epochs), '
-      '%d torch threads: %d epochs in %.1f s, **%.1f ms per epoch**; 5000 epochs: **%.0f s** '
-      '(%s).' % (r['torch_threads'], r['epochs_run'], r['seconds'], 1e3 * r['per_epoch_s'],
-                 r['epochs_5000_s'], r['epochs_5000_source']))
+      'with 1 torch thread and with the default thread count (%d), one after the other:'
+      % r['torch_threads_default'])
+    w('')
+    w('| torch threads | epochs run | seconds | per epoch [ms] | 5000 epochs [s] |')
+    w('|---|---|---|---|---|')
+    for q in r['runs']:
+        w('| %d | %d | %.1f | %.1f | %.0f (%s) |' % (
+            q['torch_threads'], q['epochs_run'], q['seconds'], 1e3 * q['per_epoch_s'],
+            q['epochs_5000_s'], q['epochs_5000_source']))
+    if len(r['runs']) > 1:
+        w('')
+        w('Default threads / 1 thread, per epoch: %.1fx (on a loaded machine the intra-op '
+          'threads of torch compete with the other work).'
+          % (r['runs'][1]['per_epoch_s'] / r['runs'][0]['per_epoch_s']))
     w('')
     f = r['finetune']
     w('Fine-tuning between layers (`core.finetune.finetune`, settings of model_adapter.yaml: '
@@ -1340,12 +1381,13 @@ def _md_training(w, r):
 
 def _md_memory(w, r):
     sr = r['short_run']
-    w('The node graph (`Graph(default_graph(sim=True, record=True))`, ROS_DOMAIN_ID %d). RSS '
+    w('The node graph (`Graph(default_graph(sim=True, record=%s))`, ROS_DOMAIN_ID %d). RSS '
       'of each process with its children after start-up, after a short run (a 1-layer build '
-      'goal, strategy rnn: success %s, %.1f s) and the peak sampled every 0.5 s during it; '
+      'goal, strategy %s: success %s, %.1f s) and the peak sampled every 0.5 s during it; '
       'torch: libtorch mapped (/proc/<pid>/maps); import: `import <module>` in a fresh '
-      'interpreter puts torch in sys.modules.' % (r['domain_id'], sr.get('success'),
-                                                  sr.get('wall_s', float('nan'))))
+      'interpreter puts torch in sys.modules.' % (
+          sr.get('record'), r['domain_id'], sr.get('strategy'), sr.get('success'),
+          sr.get('wall_s', float('nan'))))
     w('')
     w('| process | nodes | start [MB] | after [MB] | peak [MB] | torch mapped | import pulls '
       'torch | target |')
@@ -1357,7 +1399,7 @@ def _md_memory(w, r):
         w('| %s | %s | %s | %s | %s | %s | %s | %s |' % (
             name, ', '.join(p['nodes']), _mb(p['rss_start']), _mb(p.get('rss_after')),
             _mb(p['rss_peak']), 'yes' if p['torch_mapped'] else 'no',
-            {True: 'yes', False: 'no', None: '?'}[imp], tgt))
+            {True: 'yes', False: 'no', None: 'not checked'}[imp], tgt))
 
 
 # ------------------------------------------------------------------------- driver

@@ -9,7 +9,9 @@ the layer (`layer_record`), give feedback, and wait the inter-layer time on the 
 wait and waits until the prediction node runs the new version. Cancel turns the arc off at
 once and deactivates the plan.
 """
+import json
 import math
+import os
 import threading
 import time
 import uuid
@@ -29,7 +31,7 @@ from waam_interfaces.msg import (ArcState, BeadGeometry, ControlStep, LayerPlan,
                                  LayerStats, ModelInfo, TorchState, WireFeedState)
 from waam_interfaces.srv import FineTune
 
-from waam_controller.core.stats import build_summary, layer_statistics
+from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
 from waam_controller.core.targets import LayerPlanner, PreviousLayer
 
 STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
@@ -49,6 +51,8 @@ PARAMS = [
           1.0, 86400.0),
     Param('service_timeout', 60.0, 's (wall), longest wait for a service answer', 0.1, 3600.0),
     Param('finetune_layers', 1, 'layers the fine-tuning uses', 1, 100),
+    Param('state_file', '', 'JSON file where the build state is kept after every layer; a '
+          'restarted sequencer given the same build_id resumes from it ("": off)'),
     Param('control_rate', 10.0, 'Hz, control periods per second (layer starts on a '
           'period boundary)', 1.0, 100.0),
 ]
@@ -198,12 +202,20 @@ class BuildSequencer(Node):
         result = BuildPart.Result()
         start_time = self._period_ceil(self.now() + 0.5)
         stats = []
+        first = 0
+        saved = self._load_state(build_id)
+        if saved is not None:
+            first = int(saved['layers_done'])
+            prev = PreviousLayer(saved['previous_s'], saved['previous_height'])
+            stats = [LayerStatistics(**x) for x in saved['stats']]
+            self.get_logger().info('build %s: resuming after layer %d from %s'
+                                   % (build_id, first - 1, self.p['state_file']))
         self.get_logger().info('build %s: %d layers, strategy %s' % (build_id, n_layers, strategy))
         if not self._wait(lambda: 'geometry_controller' in {
                 i.node_name for i in self.get_subscriptions_info_by_topic(
                     self._plan_pub.topic_name)}, 10.0, goal_handle):
             self.get_logger().warn('no geometry_controller listens to the layer plan yet')
-        for i in range(n_layers):
+        for i in range(first, n_layers):
             direction = planner.direction(i)
             plan = LayerPlan()
             plan.header.stamp = self.get_clock().now().to_msg()
@@ -258,6 +270,7 @@ class BuildSequencer(Node):
             self._record_pub.publish(record)
             stats.append(st)
             prev = PreviousLayer(record.s, record.total_height)
+            self._save_state(build_id, strategy, i + 1, n_layers, record, stats)
             fb = BuildPart.Feedback()
             fb.layer, fb.n_layers, fb.stats, fb.state = i, n_layers, record.stats, 'dwell'
             goal_handle.publish_feedback(fb)
@@ -271,6 +284,35 @@ class BuildSequencer(Node):
         self._deactivate()
         goal_handle.succeed()
         return self._finish(result, stats, n_layers, True, 'built %d layers' % n_layers)
+
+    def _load_state(self, build_id: str):
+        """The persisted state of an unfinished build with this id, or None."""
+        path = self.p['state_file']
+        if not path or not os.path.exists(path):
+            return None
+        try:
+            with open(path) as f:
+                state = json.load(f)
+        except (OSError, ValueError) as err:
+            self.get_logger().warn('ignoring unreadable state file %s: %s' % (path, err))
+            return None
+        if state.get('build_id') != build_id or state['layers_done'] >= state['n_layers']:
+            return None
+        return state
+
+    def _save_state(self, build_id, strategy, layers_done, n_layers, record, stats) -> None:
+        """Write the build state atomically (a crash leaves the old or the new file)."""
+        path = self.p['state_file']
+        if not path:
+            return
+        state = {'build_id': build_id, 'strategy': strategy, 'layers_done': layers_done,
+                 'n_layers': n_layers, 'model_version': record.model_version,
+                 'previous_s': list(record.s), 'previous_height': list(record.total_height),
+                 'stats': [x.as_dict() for x in stats]}
+        tmp = path + '.tmp'
+        with open(tmp, 'w') as f:
+            json.dump(state, f)
+        os.replace(tmp, path)
 
     def _period_ceil(self, t: float) -> float:
         """The first control-period boundary at or after t (s)."""

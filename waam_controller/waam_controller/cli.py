@@ -57,8 +57,10 @@ def _overrides(args) -> dict:
 
 def _start_graph(args, run_dir: str, env: dict) -> Graph:
     overrides = _overrides(args)
-    # Fine-tuned versions belong to the run that made them.
+    # Fine-tuned versions and the resumable build state belong to the run that made them.
     overrides.setdefault('model_adapter', {})['version_dir'] = os.path.join(run_dir, 'models')
+    overrides['build_sequencer'] = {'state_file': os.path.join(run_dir,
+                                                               'sequencer_state.json')}
     bag = getattr(args, 'bag', None)
     if bag is not None:
         overrides['bag_recorder'] = {'bag_path': bag or os.path.join(run_dir, 'bag'),

@@ -52,6 +52,8 @@ PARAMS = [
     Param('max_layer_height_target', 0.004, 'm, cap on dh* per step', 1e-4, 0.02),
     Param('prediction_timeout', 0.05, 's (wall), wait for the prediction of a period',
           0.001, 5.0),
+    Param('qp_max_iterations', 4000, 'OSQP iteration cap per solve (a cap of 1 makes every '
+          'solve end unsolved: fault injection)', 1, 100000),
 ]
 
 
@@ -71,7 +73,8 @@ class GeometryController(Node):
             lam=p['regularisation'], weights=p['weights'], du_max=p['max_increment'],
             u_min=p['input_min'], u_max=p['input_max'], alpha=p['step_size'],
             control_rate=p['control_rate'], target=p['target'], u_nominal=p['nominal_input'],
-            vpd_band=band, fallback=p['fallback'], dh_max_target=p['max_layer_height_target'])
+            vpd_band=band, fallback=p['fallback'], dh_max_target=p['max_layer_height_target'],
+            max_iter=p['qp_max_iterations'])
         try:
             self.config.validate()
         except ValueError as err:

@@ -101,15 +101,38 @@ class Graph:
 
     def start(self) -> None:
         for spec in self.specs:
-            files = [write_overrides(os.path.join(self.log_dir, '%s.params.yaml' % node), node,
-                                     self.overrides[node])
-                     for node in NODE_NAMES.get(spec.name, [spec.name]) if node in self.overrides]
-            log = open(self.log_path(spec.name), 'w')
-            self.procs[spec.name] = subprocess.Popen(
-                command(spec, self.override_dir, files),
-                stdout=log, stderr=subprocess.STDOUT, env=self.env,
-                start_new_session=True)
-            log.close()
+            self._spawn(spec, 'w')
+
+    def _spawn(self, spec: NodeSpec, mode: str) -> None:
+        files = [write_overrides(os.path.join(self.log_dir, '%s.params.yaml' % node), node,
+                                 self.overrides[node])
+                 for node in NODE_NAMES.get(spec.name, [spec.name]) if node in self.overrides]
+        log = open(self.log_path(spec.name), mode)
+        self.procs[spec.name] = subprocess.Popen(
+            command(spec, self.override_dir, files),
+            stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
+        log.close()
+
+    def kill(self, name: str, sig=signal.SIGKILL) -> int:
+        """Kill one node process abruptly (fault injection); returns its exit status."""
+        proc = self.procs[name]
+        os.killpg(proc.pid, sig)
+        return proc.wait(10.0)
+
+    def restart(self, name: str, timeout: float = 60.0) -> None:
+        """Start a killed node process again (its log continues) and wait until ready."""
+        spec = next(s for s in self.specs if s.name == name)
+        with open(self.log_path(name), 'a') as f:
+            f.write('\n--- restarted ---\n')
+        self._spawn(spec, 'a')
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.read_log(name).rsplit('--- restarted ---', 1)[-1].count('] ready'):
+                return
+            if self.procs[name].poll() is not None:
+                raise RuntimeError('%s exited again: %s' % (name, self.read_log(name)[-2000:]))
+            time.sleep(0.05)
+        raise RuntimeError('%s not ready after restart' % name)
 
     def wait_ready(self, timeout: float = 60.0) -> None:
         """Block until every process logged 'ready'; raise RuntimeError naming the laggards."""

@@ -1,0 +1,185 @@
+"""Fault injection through the real node graph on sim time. Each test runs a short build,
+injects one fault, and checks that every command stays within the bounds and the rate
+limits, that the build completes or stops safely with the arc off, that the bag holds
+what happened, and that a diagnostic or the result names it."""
+import os
+import shutil
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+rclpy = pytest.importorskip('rclpy')
+from rclpy.action import ActionClient  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, 'helpers'))
+sys.path.insert(0, HERE)
+from procs import ros_env  # noqa: E402
+from test_graph_build import check_commands, read_bag, run_build  # noqa: E402
+
+from conftest import next_domain_id  # noqa: E402
+from waam_controller.graph import default_graph, Graph  # noqa: E402
+from waam_interfaces.action import BuildPart  # noqa: E402
+
+
+def params_dir(tmp_path, package, name, **changes):
+    """A --params-dir holding the installed YAML of one node with some values changed."""
+    from ament_index_python.packages import get_package_share_directory
+    d = tmp_path / 'params'
+    d.mkdir(exist_ok=True)
+    src = os.path.join(get_package_share_directory(package), 'config', name + '.yaml')
+    data = yaml.safe_load(open(src))
+    data[name]['ros__parameters'].update(changes)
+    with open(d / (name + '.yaml'), 'w') as f:
+        yaml.safe_dump(data, f)
+    return str(d)
+
+
+def diagnostics(topics):
+    return [s.message for _, d in topics.get('/diagnostics', []) for s in d.status]
+
+
+def test_qp_not_solved_falls_back_and_says_so(tmp_path):
+    pdir = params_dir(tmp_path, 'waam_controller', 'geometry_controller', qp_max_iterations=1)
+    result, _, _ = run_build(tmp_path, 'rnn', layers=1, dwell=1.0, extra=['--params-dir', pdir])
+    assert result['success']
+    topics = read_bag(result['bag'])
+    ms = check_commands(topics, 'rnn')[0]
+    assert result['layers'][0]['fallback_count'] == len(ms)
+    assert all(m.mode == m.MODE_FALLBACK_HOLD for m in ms)
+    assert any('qp_failed' in d for d in diagnostics(topics))
+    steps = [m for _, m in topics['/control_step']]
+    assert all(s.fallback_reason == 'qp_failed' and s.qp_status == 'maximum iterations reached'
+               for s in steps)
+
+
+def test_corrupt_model_file_at_startup(tmp_path):
+    bad = tmp_path / 'corrupt'
+    shutil.copy(os.path.join(HERE, '..', 'waam_model', 'models', 'rnn16.json'),
+                str(bad) + '.json')
+    with open(str(bad) + '.pt', 'wb') as f:
+        f.write(b'this is not a torch file' * 100)
+    result, out, _ = run_build(tmp_path, 'rnn', layers=1, dwell=1.0,
+                               extra=['--model', str(bad) + '.pt'])
+    assert result['success']
+    topics = read_bag(result['bag'])
+    ms = check_commands(topics, 'rnn')[0]
+    assert result['layers'][0]['fallback_count'] == len(ms)
+    assert '/prediction' not in topics or not topics['/prediction']
+    log = open(os.path.join(out, 'logs', 'rnn_prediction.log')).read()
+    assert 'model not loaded' in log
+
+
+def test_power_source_refusing_arc_stops_the_build_safely(tmp_path):
+    pdir = params_dir(tmp_path, 'waam_sim_hw', 'power_source', fault=True)
+    import json
+    import subprocess
+    out = tmp_path / 'refused'
+    cmd = [sys.executable, '-m', 'waam_controller.cli', 'build', '--strategy', 'baseline',
+           '--layers', '1', '--dwell', '1', '--out', str(out), '--json', str(out) + '.json',
+           '--domain-id', str(next_domain_id()), '--params-dir', pdir]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1
+    result = json.load(open(str(out) + '.json'))
+    assert not result['success'] and 'fault active' in result['message']
+    topics = read_bag(result['bag'])
+    assert not topics.get('/process_command')
+    assert not any(m.arc_on for _, m in topics['/arc_state'])
+
+
+class GraphRun:
+    """The graph of `waam build`, driven by an action client in this process."""
+
+    def __init__(self, tmp_path):
+        self.domain = next_domain_id()
+        run = str(tmp_path / 'run')
+        self.bag = os.path.join(run, 'bag')
+        overrides = {'cell_sim': {'seed': 0}, 'profile_processor': {'reliable_input': True},
+                     'bag_recorder': {'bag_path': self.bag},
+                     'model_adapter': {'version_dir': os.path.join(run, 'models')},
+                     'build_sequencer': {'state_file': os.path.join(run, 'state.json')}}
+        self.graph = Graph(default_graph(record=True), os.path.join(run, 'logs'),
+                           ros_env(self.domain), overrides=overrides)
+        self.graph.start()
+        self.graph.wait_ready(120.0)
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=self.domain)
+        self.node = Node('fault_client', context=self.ctx)
+        self.client = ActionClient(self.node, BuildPart, 'build_part')
+        self.ex = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.feedback = []
+
+    def spin_until(self, predicate, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not predicate():
+            self.ex.spin_once(timeout_sec=0.05)
+        return predicate()
+
+    def send(self, **goal):
+        assert self.spin_until(self.client.server_is_ready, 60.0)
+        future = self.client.send_goal_async(BuildPart.Goal(**goal), feedback_callback=lambda
+                                             m: self.feedback.append(m.feedback))
+        assert self.spin_until(future.done, 30.0)
+        handle = future.result()
+        assert handle.accepted
+        return handle.get_result_async()
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        return self.graph.stop()
+
+
+@pytest.fixture
+def graph_run(tmp_path):
+    g = GraphRun(tmp_path)
+    yield g
+    g.close()
+
+
+def test_sequencer_killed_between_layers_resumes_the_build(graph_run):
+    g = graph_run
+    g.send(build_id='resume', strategy='baseline', n_layers=2, dwell=30.0)
+    assert g.spin_until(lambda: g.feedback, 120.0), 'layer 0 never finished'
+    g.graph.kill('build_sequencer')
+    g.graph.restart('build_sequencer')
+    g.client.destroy()
+    g.client = ActionClient(g.node, BuildPart, 'build_part')
+    result = g.send(build_id='resume', strategy='baseline', n_layers=2, dwell=30.0)
+    assert g.spin_until(result.done, 240.0)
+    r = result.result().result
+    assert r.success and r.layers_done == 2, r.message
+    assert [st.layer for st in r.layers] == [0, 1]
+    assert 'resuming after layer 0' in g.graph.read_log('build_sequencer')
+    codes = g.close()
+    topics = read_bag(g.bag)
+    check_commands(topics, 'baseline')
+    layers = sorted(m.stats.layer for _, m in topics['/layer_record'])
+    assert layers == [0, 1]
+    assert codes['build_sequencer'] == 0
+
+
+def test_prediction_node_killed_mid_layer_and_restarted(graph_run):
+    g = graph_run
+    result = g.send(build_id='kill-pred', strategy='rnn', n_layers=2, dwell=5.0)
+    time.sleep(3.0)  # well into layer 0
+    g.graph.kill('rnn_prediction')
+    time.sleep(1.0)
+    g.graph.restart('rnn_prediction')
+    assert g.spin_until(result.done, 300.0)
+    r = result.result().result
+    assert r.success, r.message
+    assert r.layers[0].fallback_count > 0       # while it was down
+    assert r.layers[1].fallback_count == 0      # back in the next layer
+    g.close()
+    topics = read_bag(g.bag)
+    by_layer = check_commands(topics, 'rnn')
+    steps = [m for _, m in topics['/control_step'] if m.layer == 0 and m.fallback_reason]
+    assert steps and all(s.fallback_reason in ('missing_prediction', 'model_unavailable',
+                                               'stale_prediction') for s in steps)
+    assert np.isfinite([m.torch_speed for m in by_layer[0]]).all()
