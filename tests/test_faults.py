@@ -99,6 +99,7 @@ class GraphRun:
         run = str(tmp_path / 'run')
         self.bag = os.path.join(run, 'bag')
         overrides = {'cell_sim': {'seed': 0}, 'profile_processor': {'reliable_input': True},
+                     'geometry_controller': {'prediction_timeout': 0.5},
                      'bag_recorder': {'bag_path': self.bag},
                      'model_adapter': {'version_dir': os.path.join(run, 'models')},
                      'build_sequencer': {'state_file': os.path.join(run, 'state.json')}}
@@ -121,7 +122,9 @@ class GraphRun:
         return predicate()
 
     def send(self, **goal):
+        from waam_controller.cli import wait_recorder
         assert self.spin_until(self.client.server_is_ready, 60.0)
+        assert wait_recorder(self.node, 30.0)
         future = self.client.send_goal_async(BuildPart.Goal(**goal), feedback_callback=lambda
                                              m: self.feedback.append(m.feedback))
         assert self.spin_until(future.done, 30.0)

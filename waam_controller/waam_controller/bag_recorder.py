@@ -95,6 +95,8 @@ class BagRecorder(Node):
             if topic in self._subs or topic in self.skipped or not self._wanted(topic):
                 continue
             type_name = types[0]
+            if not self.get_publishers_info_by_topic(topic):
+                continue  # known only from subscribers so far: its QoS comes with a publisher
             try:
                 cls = message_class(type_name)
                 waam_typestore().generate_msgdef(type_name)
@@ -111,10 +113,9 @@ class BagRecorder(Node):
 
     def _qos_for(self, topic: str) -> QoSProfile:
         infos = self.get_publishers_info_by_topic(topic)
-        reliable = infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-                                 for i in infos)
-        latched = infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                                for i in infos)
+        reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+        latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                      for i in infos)
         return QoSProfile(depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE if reliable
                           else ReliabilityPolicy.BEST_EFFORT,

@@ -47,7 +47,8 @@ MISS is a result, not a failure), 1 when a section raised (its error is in the J
    build is simulated time / wall time of the build (goal sent to result, node start-up
    excluded; start-up is reported separately). Simulated time of a graph build:
    layers (L_path / v_T) + (layers - 1) dwell, from the installed YAML files (the
-   baseline holds v_T); for the recorded build also the bag's duration on the sim clock.
+   baseline holds v_T); for the recorded build also the span on the sim clock from its bag
+   (first arc on to last arc off, wire_feed_state stamps) and the dwells it shows.
    The in-process figure uses the build's own sim_time (periods run plus a dwell after
    every layer).
 5. ``training``: time per epoch of the size-16 RNN (``core.training.train``, full batch,
@@ -100,7 +101,11 @@ JSON keys (times in s, memory in bytes, rates as factors; STATS is
                graph {layers, dwell, returncode, wall_build_s, wall_total_s, startup_s,
                       sim_time_s, sim_time_source, rtf, layer_done_s [cumulative wall s],
                       success, target, pass},
-               graph_recording {same keys as graph, plus bag, bag_sim_time_s, rtf_bag,
+               graph_recording {same keys as graph, plus bag, bag_duration_s (metadata),
+                                bag_clock {first_arc_on_s, last_arc_off_s, span_s, layer_s,
+                                dwell_s, dwell_min_s, dwell_mean_s, dwell_max_s} (sim clock,
+                                from the wire_feed_state stamps), bag_sim_time_s (= span_s),
+                                rtf_bag,
                                 compared_layers, wall_ratio_vs_nobag, note}}
     training  {data {source, inputs, n_layers, n_samples, n_train, n_val, note},
                runs [{torch_threads, epochs_run, seconds, per_epoch_s, epochs_5000_s,
@@ -784,8 +789,11 @@ def graph_build_finish(h: dict, timeout: float = 1500.0) -> dict:
         out['error'] = text[-2000:]
     if h['record']:
         out['bag'] = res.get('bag')
-        out['bag_sim_time_s'] = _bag_duration(res.get('bag'))
-        bs, wall = out['bag_sim_time_s'], out['wall_build_s']
+        out['bag_duration_s'] = _bag_duration(res.get('bag'))
+        clock = _bag_clock(res.get('bag'))
+        out['bag_clock'] = clock
+        bs, wall = clock.get('span_s'), out['wall_build_s']
+        out['bag_sim_time_s'] = bs
         out['rtf_bag'] = bs / wall if bs and math.isfinite(wall) else float('nan')
     return out
 
@@ -807,6 +815,37 @@ def _graph_figures(res, layers, dwell, record, layer_times, wall_total, returnco
                                'geometry_controller.yaml, held by the baseline)',
             'rtf': sim / wall if wall and math.isfinite(wall) else float('nan'),
             'layer_done_s': layer_times}
+
+
+def _bag_clock(path) -> dict:
+    """The build on the sim clock from the bag's wire_feed_state stamps: first arc on to last
+    arc off, and each layer's arc-on time and the dwell (arc off to the next arc on), s."""
+    if not path:
+        return {}
+    try:
+        from pathlib import Path
+        from rosbags.highlevel import AnyReader
+        from waam_common.bag_types import waam_typestore
+        on, off, prev = [], [], False
+        with AnyReader([Path(path)], default_typestore=waam_typestore()) as reader:
+            conns = [c for c in reader.connections if c.topic.endswith('/wire_feed_state')]
+            for conn, _, raw in reader.messages(connections=conns):
+                m = reader.deserialize(raw, conn.msgtype)
+                if bool(m.arc_on) != prev:
+                    t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                    (on if m.arc_on else off).append(t)
+                    prev = bool(m.arc_on)
+    except Exception as err:  # noqa: B902 -- a figure for the report, not essential
+        return {'error': str(err)}
+    if not on or not off:
+        return {}
+    layers = [b_ - a for a, b_ in zip(on, off)]
+    dwell = [on[i + 1] - off[i] for i in range(min(len(on) - 1, len(off)))]
+    return {'first_arc_on_s': on[0], 'last_arc_off_s': off[-1], 'span_s': off[-1] - on[0],
+            'layer_s': layers, 'dwell_s': dwell,
+            'dwell_min_s': min(dwell) if dwell else None,
+            'dwell_mean_s': float(np.mean(dwell)) if dwell else None,
+            'dwell_max_s': max(dwell) if dwell else None}
 
 
 def _bag_duration(path):
@@ -890,11 +929,17 @@ def bench_sim(b: Bench) -> dict:
     gr.update({'compared_layers': lr, 'wall_ratio_vs_nobag': t_bag / t_nobag,
                'note': note or 'same number of layers as the no-bag build'})
     out['graph_recording'] = gr
-    print('  node graph, recording on: %d layers, %.0f s simulated (bag: %s s) in %.1f s of '
-          'build: %.1fx real time; wall %.2fx that of the no-bag build over the same %d '
-          'layers%s' % (lr, gr['sim_time_s'], '%.0f' % gr['bag_sim_time_s']
-                        if gr['bag_sim_time_s'] else 'n/a', gr['wall_build_s'], gr['rtf'],
-                        gr['wall_ratio_vs_nobag'], lr, ('; ' + note) if note else ''))
+    bc = gr.get('bag_clock') or {}
+    if bc.get('dwell_s'):
+        print('  bag (sim clock): first arc on %.0f s, last arc off %.0f s, span %.0f s; '
+              'dwell between layers %.0f-%.0f s (mean %.0f s; asked %.0f s)'
+              % (bc['first_arc_on_s'], bc['last_arc_off_s'], bc['span_s'], bc['dwell_min_s'],
+                 bc['dwell_max_s'], bc['dwell_mean_s'], gr['dwell']))
+    print('  node graph, recording on: %d layers, %.0f s simulated (bag clock span: %s s) in '
+          '%.1f s of build: %.1fx real time; wall %.2fx that of the no-bag build over the same '
+          '%d layers%s' % (lr, gr['sim_time_s'], '%.0f' % gr['bag_sim_time_s']
+                           if gr['bag_sim_time_s'] else 'n/a', gr['wall_build_s'], gr['rtf'],
+                           gr['wall_ratio_vs_nobag'], lr, ('; ' + note) if note else ''))
     return out
 
 
@@ -1334,13 +1379,26 @@ def _md_sim(w, r):
         w('')
         w('Recording on: skipped (%s).' % gr['skipped'])
     elif gr:
-        w('| recording on (default) | %d | %.0f (bag: %s) | %.1f | %s | %.1fx | - | - |' % (
+        w('| recording on (default) | %d | %.0f (bag clock span: %s) | %.1f | %s | %.1fx | - '
+          '| - |' % (
             gr['layers'], gr['sim_time_s'], '%.0f' % gr['bag_sim_time_s']
             if gr.get('bag_sim_time_s') else 'n/a', gr['wall_build_s'],
             _num(gr['startup_s']), gr['rtf']))
         w('')
         w('Recording costs %.2fx the wall time of the no-bag build over the same %d layer(s) '
           '(%s).' % (gr['wall_ratio_vs_nobag'], gr['compared_layers'], gr['note']))
+        bc = gr.get('bag_clock') or {}
+        if bc.get('dwell_s'):
+            w('')
+            w('On the sim clock of the bag (wire_feed_state stamps): first arc on at %.0f s '
+              '(the clock free-runs before the goal), last arc off at %.0f s, a span of %.0f s '
+              '(%.1fx real time over the build wall time), against %.0f s by the formula; '
+              'the layers take %.1f-%.1f s, the dwells between them %.0f-%.0f s (mean %.0f s) '
+              'where %.0f s were asked. The headline figure uses the formula (the process time '
+              'asked for), not the longer clock span.'
+              % (bc['first_arc_on_s'], bc['last_arc_off_s'], bc['span_s'], gr['rtf_bag'],
+                 gr['sim_time_s'], min(bc['layer_s']), max(bc['layer_s']), bc['dwell_min_s'],
+                 bc['dwell_max_s'], bc['dwell_mean_s'], gr['dwell']))
     if g.get('note'):
         w('')
         w('No-bag build: %s (%s).' % (g['note'], g['command']))

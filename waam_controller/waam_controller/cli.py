@@ -47,8 +47,12 @@ def _run_dir(args, kind: str) -> str:
 
 def _overrides(args) -> dict:
     o = {'cell_sim': {'seed': args.seed, 'real_time_factor': args.real_time_factor}}
-    if not args.no_sim:  # the simulated scanner publishes reliably: take every line
+    if not args.no_sim:
+        # The simulated scanner publishes reliably: take every line. In lockstep the sim
+        # clock waits for the command, so a loaded machine must not turn into missing
+        # predictions (a real cell keeps the 50 ms of the YAML).
         o['profile_processor'] = {'reliable_input': True}
+        o['geometry_controller'] = {'prediction_timeout': 0.5}
     if getattr(args, 'model', None):
         o['rnn_prediction'] = {'model_path': args.model}
         o['model_adapter'] = {'model_path': args.model}
@@ -187,6 +191,9 @@ def run_build_goal(args, goals=None):
         if not client.wait_for_server(timeout_sec=args.startup_timeout):
             print('build_part action server not available', file=sys.stderr)
             return None
+        if getattr(args, 'bag', None) is not None and not wait_recorder(node, 30.0):
+            print('bag_recorder did not subscribe to the graph in time', file=sys.stderr)
+            return None
         single = goals is None
         if single:
             goals = [BuildPart.Goal(build_id=args.build_id or '', strategy=args.strategy,
@@ -201,6 +208,24 @@ def run_build_goal(args, goals=None):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+RECORDED = ('/process_command', '/wire_feed_state', '/control_step', '/bead_geometry',
+            '/line_profile', '/torch_state', '/prediction')
+
+
+def wait_recorder(node, timeout: float) -> bool:
+    """Block until the recorder listens on the control-path topics (it discovers them).
+
+    Graph queries need no spinning: the middleware keeps the graph up to date.
+    """
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if all('bag_recorder' in {i.node_name for i in node.get_subscriptions_info_by_topic(t)}
+               for t in RECORDED):
+            return True
+        time.sleep(0.1)
+    return False
 
 
 def _one_goal(node, client, goal, args):

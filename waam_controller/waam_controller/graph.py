@@ -127,7 +127,7 @@ class Graph:
         self._spawn(spec, 'a')
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if self.read_log(name).rsplit('--- restarted ---', 1)[-1].count('] ready'):
+            if ']: ready' in self.read_log(name).rsplit('--- restarted ---', 1)[-1]:
                 return
             if self.procs[name].poll() is not None:
                 raise RuntimeError('%s exited again: %s' % (name, self.read_log(name)[-2000:]))
