@@ -127,7 +127,8 @@ class GraphRun:
         assert wait_recorder(self.node, 30.0)
         future = self.client.send_goal_async(BuildPart.Goal(**goal), feedback_callback=lambda
                                              m: self.feedback.append(m.feedback))
-        assert self.spin_until(future.done, 30.0)
+        # A killed server's endpoints linger in discovery for a while; the new one answers.
+        assert self.spin_until(future.done, 90.0)
         handle = future.result()
         assert handle.accepted
         return handle.get_result_async()
@@ -151,6 +152,7 @@ def test_sequencer_killed_between_layers_resumes_the_build(graph_run):
     assert g.spin_until(lambda: g.feedback, 120.0), 'layer 0 never finished'
     g.graph.kill('build_sequencer')
     g.graph.restart('build_sequencer')
+    time.sleep(2.0)
     g.client.destroy()
     g.client = ActionClient(g.node, BuildPart, 'build_part')
     result = g.send(build_id='resume', strategy='baseline', n_layers=2, dwell=30.0)
@@ -159,6 +161,7 @@ def test_sequencer_killed_between_layers_resumes_the_build(graph_run):
     assert r.success and r.layers_done == 2, r.message
     assert [st.layer for st in r.layers] == [0, 1]
     assert 'resuming after layer 0' in g.graph.read_log('build_sequencer')
+    time.sleep(2.0)  # the last layer record reaches the recorder
     codes = g.close()
     topics = read_bag(g.bag)
     check_commands(topics, 'baseline')
@@ -179,6 +182,7 @@ def test_prediction_node_killed_mid_layer_and_restarted(graph_run):
     assert r.success, r.message
     assert r.layers[0].fallback_count > 0       # while it was down
     assert r.layers[1].fallback_count == 0      # back in the next layer
+    time.sleep(2.0)
     g.close()
     topics = read_bag(g.bag)
     by_layer = check_commands(topics, 'rnn')

@@ -7,5 +7,6 @@ bag_recorder:
     split_by_build: false  # one bag per build: bag_path is a folder, each build (layer_plan build_id) goes into bag_path/<build_id>
     storage: 'sqlite3'  # rosbag2 storage
     topics: ['']  # topics to record ([""]: every topic of the graph)
+    repeat_latched: ['/layer_plan', '/active_model', '/model_update', '/arc_state']  # state topics whose last message starts every new bag (split_by_build)
     discovery_period: 0.5  # s (wall) between looks for new topics
     checkpoint_period: 1.0  # s (wall) between commits (sqlite3)

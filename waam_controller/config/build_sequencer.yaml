@@ -16,3 +16,5 @@ build_sequencer:
     layer_timeout: 600.0  # s (wall), longest a layer may take before abort
     service_timeout: 60.0  # s (wall), longest wait for a service answer
     finetune_layers: 1  # layers the fine-tuning uses
+    state_file: ''  # JSON file where the build state is kept after every layer; a restarted sequencer given the same build_id resumes from it ("": off)
+    control_rate: 10.0  # Hz, control periods per second (layer starts on a period boundary)

@@ -18,3 +18,4 @@ geometry_controller:
     loglog_path: ''  # log-log coefficients (JSON); "": the shipped ones
     max_layer_height_target: 0.004  # m, cap on dh* per step
     prediction_timeout: 0.05  # s (wall), wait for the prediction of a period
+    qp_max_iterations: 4000  # OSQP iteration cap per solve (a cap of 1 makes every solve end unsolved: fault injection)

@@ -8,15 +8,20 @@ MISS, and writes ``DIR/BENCHMARKS.md`` (with the machine: CPU model, cores, RAM,
 average, Python/torch/numpy/osqp versions, date) and a JSON file (``--json``, default
 ``DIR/benchmarks.json``). The full job takes under 10 minutes; ``--quick`` is a reduced
 version for the tests (fewer steps, ticks and periods, 1-layer graph builds, figures marked
-as quick). DIR defaults to ``runs/bench-<time>``. Exit status 0 when every section ran (a
-MISS is a result, not a failure), 1 when a section raised (its error is in the JSON).
+as quick). DIR defaults to ``runs/bench-<time>``. ``--domain-id N``: the nodes of sections 3
+and 6 run on ROS_DOMAIN_ID N, the ``waam build`` subprocesses on N + 1 (default N: random in
+201-231). ``--sections``: a comma-separated subset. Exit status 0 when every section ran (a
+MISS is a result, not a failure), 1 when a section raised (its error is in the JSON), 2 for
+an unknown section name.
 
 1. ``inference``: single-step inference of every structure (rnn, lstm, gru, narx) at sizes
    3, 8, 16, 64: the torch single-step forward (``ProcessModel.step``, float32, no grad,
    no Jacobian: the paper's way; the paper reports 0.12-0.20 ms on a GPU) and the NumPy
    fast path (``OnlinePredictor.step``: state update, free response and Jacobian), timed
    step by step in interleaved blocks of 50 steps, so both see the same machine load; the
-   ratio torch/numpy is taken from these side-by-side figures.
+   ratio torch/numpy is taken from these side-by-side figures. The models are freshly
+   initialised (``make_model``, seed 0) with the normalisation of the model in use: the
+   arithmetic per step does not depend on the weight values.
 2. ``tick``: the in-process control tick as ``rnn_prediction`` + ``geometry_controller``
    do it: ``OnlinePredictor.step`` (model state update, ybar, J), the target lookup, a
    ``TickContext`` and ``PredictiveStrategy.step`` (supervisor checks, OSQP solve, alpha
@@ -37,7 +42,8 @@ MISS is a result, not a failure), 1 when a section raised (its error is in the J
    (wire_feed_state -> rnn_prediction -> prediction -> geometry_controller ->
    process_command), not by bead_geometry: the measured geometry arrives late in path
    position and feeds the next layer's targets and the fine-tuning (shared notes,
-   control-period.md), so that is the end-to-end path measured. Target: p99 < 5 ms.
+   control-period.md), so that is the end-to-end path measured. Target: p99 < 5 ms with
+   no command missing.
 4. ``sim``: simulation throughput: a 25-layer constant-input build in process
    (``run_open_loop_build``; target >= 1000x real time) and through the node graph on sim
    time (``waam build --strategy baseline --layers L --dwell 45 --no-bag`` in a
@@ -65,12 +71,13 @@ MISS is a result, not a failure), 1 when a section raised (its error is in the J
    included; ``record=False`` with ``--quick``, whose short run then also gives the
    node-graph throughput figure of section 4 instead of a ``waam build`` subprocess; a
    ROS_DOMAIN_ID of its own), resident set size of each node process with its children
-   after start-up, after a short run (one 1-layer build goal, strategy 'rnn') and the peak
+   after start-up, after a short run (one 1-layer build goal, strategy 'rnn'; 'baseline'
+   with ``--quick``) and the peak
    sampled during it; whether torch is mapped into each process (``/proc/<pid>/maps``
    holds libtorch) and whether importing each node module in a fresh interpreter pulls in
-   torch (``sys.modules``). Target for cell_sim (hosts the simulated hardware nodes),
-   profile_processor (scanner) and build_sequencer: peak RSS < 120 MB (10^6 bytes) and no
-   torch.
+   torch (``sys.modules``; not with ``--quick``). Target for cell_sim (it hosts the
+   simulated hardware nodes), profile_processor (scanner) and build_sequencer: peak RSS
+   < 120 MB (10^6 bytes) and no torch.
 
 The model: the shipped size-16 RNN (``waam_model.defaults.resolve('', 'rnn16.pt')``). When it
 is missing, a quick size-16 RNN is trained on ``core.dataset.make_synthetic`` data, saved
@@ -94,7 +101,8 @@ JSON keys (times in s, memory in bytes, rates as factors; STATS is
                ratio_p50, ratio_p99, jacobian_max_diff, qp_status {status: count},
                reasons {reason: count}, target_p99_s, pass}
     e2e       {domain_id, periods, warmup, latency STATS, prediction_latency STATS,
-               interarrival {n, mean, sd, max_dev}, boundary_loop {n, sd, max_dev},
+               interarrival {n, mean, sd, max_dev}, boundary_loop {n, sd, max_dev, late_20ms}
+               (lateness of this process's own boundary publishing),
                missing, fallback_commands, model_path, note, target_p99_s, pass}
     sim       {inprocess {layers, sim_time_s, sim_time_source, sim_time_formula_s, wall_s,
                           rtf, rtf_formula, target, pass},
@@ -105,8 +113,9 @@ JSON keys (times in s, memory in bytes, rates as factors; STATS is
                                 bag_clock {first_arc_on_s, last_arc_off_s, span_s, layer_s,
                                 dwell_s, dwell_min_s, dwell_mean_s, dwell_max_s} (sim clock,
                                 from the wire_feed_state stamps), bag_sim_time_s (= span_s),
-                                rtf_bag,
-                                compared_layers, wall_ratio_vs_nobag, note}}
+                                rtf_bag, compared_layers, wall_ratio_vs_nobag, note};
+               with --quick graph comes from section 6's short run and graph_recording is
+               {skipped}}
     training  {data {source, inputs, n_layers, n_samples, n_train, n_val, note},
                runs [{torch_threads, epochs_run, seconds, per_epoch_s, epochs_5000_s,
                       epochs_5000_source ('actual' or 'extrapolated')}]: 1 thread and the
@@ -117,8 +126,9 @@ JSON keys (times in s, memory in bytes, rates as factors; STATS is
                          epochs_done [...], accepted [...], budget_s, target_s, pass}}
     memory    {domain_id, processes {name: {nodes, pid, rss_start, rss_after, rss_peak,
                                             children, torch_mapped}},
-               import_check {module: torch imported (bool)}, short_run {success, wall_s,
-               layers_done}, targets {name: pass}, target_bytes, pass}
+               import_check {module: torch imported (bool); empty with --quick},
+               short_run {success, wall_s, layers_done, strategy, layers, record},
+               targets {name: pass}, target_bytes, pass}
 
 A section that raised is ``{'error': text}``; one left out with ``--sections`` is
 ``{'skipped': reason}``.
@@ -723,7 +733,8 @@ def bench_e2e(b: Bench) -> dict:
                             'sd': float(ia.std()) if ia.size else float('nan'),
                             'max_dev': float(np.max(np.abs(dev))) if dev.size else float('nan')},
            'boundary_loop': {'n': int(bl.size), 'sd': float(bl.std()) if bl.size else None,
-                             'max_dev': float(np.max(np.abs(bl))) if bl.size else None},
+                             'max_dev': float(np.max(np.abs(bl))) if bl.size else None,
+                             'late_20ms': int(np.sum(bl > 0.02))},
            'missing': missing, 'fallback_commands': fallbacks, 'model_path': info['path'],
            'note': E2E_NOTE, 'target_p99_s': E2E_P99_TARGET, 'pass': ok}
     print('  %d periods (after %d warm-up): boundary -> prediction p50 %s ms; boundary -> '
@@ -736,7 +747,8 @@ def bench_e2e(b: Bench) -> dict:
              _ms(out['boundary_loop']['sd']), _ms(out['boundary_loop']['max_dev'])))
     print('  note: ' + E2E_NOTE)
     b.check('e2e', 'boundary -> process_command latency p99 over DDS', s_lat['p99'], 's',
-            '< 5 ms', ok, shown='%s ms' % _ms(s_lat['p99']))
+            '< 5 ms, none missing', ok, shown='%s ms, %d missing' % (_ms(s_lat['p99']),
+                                                                     missing))
     return out
 
 
@@ -998,9 +1010,9 @@ def bench_training(b: Bench) -> dict:
         if b.train_epochs:
             cap_e, cap_s = b.train_epochs, math.inf
         elif th == 1:
-            cap_e, cap_s = (10, 5.0) if b.quick else (200, 40.0)
+            cap_e, cap_s = (10, 2.0) if b.quick else (200, 40.0)
         else:
-            cap_e, cap_s = (4, 5.0) if b.quick else (100, 40.0)
+            cap_e, cap_s = (4, 2.0) if b.quick else (100, 40.0)
         runs.append(_timed_training(make_model('rnn', 16, norm, seed=0), tr, va, th, cap_e,
                                     cap_s, chunk=2 if b.quick else 20))
     torch.set_num_threads(threads)
@@ -1188,14 +1200,15 @@ def bench_memory(b: Bench) -> dict:
                 procs[name]['torch_mapped'] = True
     finally:
         graph.stop()
-    names = LIGHT_NODES if b.quick else tuple(NODE_MODULES)
-    imports = _import_check([NODE_MODULES[n] for n in names])
+    # quick: the /proc/<pid>/maps check only (fresh interpreters cost seconds)
+    imports = {} if b.quick else _import_check(list(NODE_MODULES.values()))
     targets = {}
     for name in LIGHT_NODES:
         p = procs.get(name, {})
         imp = imports.get(NODE_MODULES[name])
         targets[name] = bool(p and p['rss_peak'] < RSS_TARGET and p.get('rss_after')
-                             and p['torch_mapped'] is False and imp is False)
+                             and p['torch_mapped'] is False and imp is not True
+                             and (b.quick or imp is False))
     out = {'domain_id': b.domain_id, 'processes': procs, 'short_run': short,
            'import_check': imports, 'targets': targets, 'target_bytes': RSS_TARGET,
            'pass': all(targets.values())}
@@ -1283,7 +1296,8 @@ def write_markdown(path: str, res: dict) -> None:
 
 def _md_inference(w, r):
     w('Per control step on the CPU, %d steps per path, torch with %d thread, timed step by '
-      'step in interleaved blocks of 50. torch: `ProcessModel.step` (float32, no grad, no '
+      'step in interleaved blocks of 50; freshly initialised models of each structure and '
+      'size (the cost per step does not depend on the weight values). torch: `ProcessModel.step` (float32, no grad, no '
       'Jacobian: the paper\'s single-step forward; paper: 0.12-0.20 ms on a GPU). numpy: '
       '`OnlinePredictor.step` (state update, free response and Jacobian).'
       % (r['steps'], r['torch_threads']))
@@ -1346,11 +1360,13 @@ def _md_e2e(w, r):
     w('')
     ia = r['interarrival']
     w('10 Hz loop jitter: command inter-arrival mean %s ms, SD %s ms, largest deviation from '
-      '100 ms %s ms (the boundary publishing itself: SD %s ms, largest lateness %s ms). '
-      'Missing commands: %d; fallback commands: %d. Target p99 < 5 ms: **%s**.'
+      '100 ms %s ms (the boundary publishing itself: SD %s ms, largest lateness %s ms, %d '
+      'boundaries published more than 20 ms late). Missing commands (no ProcessCommand '
+      'stamped t_k received by 1 s after the last boundary): %d; fallback commands: %d. '
+      'Target p99 < 5 ms (and no command missing): **%s**.'
       % (_ms(ia['mean']), _ms(ia['sd']), _ms(ia['max_dev']), _ms(r['boundary_loop']['sd']),
-         _ms(r['boundary_loop']['max_dev']), r['missing'], r['fallback_commands'],
-         _word(r['pass'])))
+         _ms(r['boundary_loop']['max_dev']), r['boundary_loop'].get('late_20ms', 0),
+         r['missing'], r['fallback_commands'], _word(r['pass'])))
     w('')
     w(r['note'])
 
@@ -1466,7 +1482,7 @@ def run_bench(args) -> int:
     out = args.out or os.path.join('runs', 'bench-%s' % stamp)
     os.makedirs(out, exist_ok=True)
     js = args.json or os.path.join(out, 'benchmarks.json')
-    domain = args.domain_id if args.domain_id is not None else random.randint(201, 232)
+    domain = args.domain_id if args.domain_id is not None else random.randint(201, 231)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     b = Bench(out, args.quick, domain, args.train_epochs)
     wanted = SECTIONS if not args.sections else tuple(
@@ -1557,7 +1573,8 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument('--quick', action='store_true',
                    help='reduced version for tests (< 60 s; figures not representative)')
     p.add_argument('--domain-id', type=int, default=None,
-                   help='ROS_DOMAIN_ID of the node processes (default: random in 201-232)')
+                   help='ROS_DOMAIN_ID of the node processes, N + 1 for the `waam build` '
+                        'subprocesses (default: random in 201-231)')
     p.add_argument('--sections', default='', metavar='LIST',
                    help='comma-separated subset of %s (default: all)' % ','.join(SECTIONS))
     p.add_argument('--train-epochs', type=int, default=None, metavar='N',

@@ -97,10 +97,14 @@ class BuildSequencer(Node):
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=self._cb)
         self._busy = False
+        self._end_stamp = None
 
     # --- data ---------------------------------------------------------------------------
     def _on_torch(self, msg):
         self.torch = msg
+        if msg.at_path_end and not msg.moving and self._end_stamp is None and \
+                msg.layer == getattr(self, '_layer', None) and self._recording:
+            self._end_stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
     def _on_arc(self, msg):
         self.arc = msg
@@ -235,6 +239,7 @@ class BuildSequencer(Node):
             with self._lock:
                 self._layer = i
                 self._geometry, self._steps, self._applied, self._temps = [], {}, {}, []
+            self._end_stamp = None
             self._recording = True
             self._plan_pub.publish(plan)
             start = 0.0 if direction > 0 else length
@@ -261,7 +266,9 @@ class BuildSequencer(Node):
                 return self._finish(result, stats, i, False, 'canceled')
             if not done:
                 return self._abort(goal_handle, result, stats, i, 'layer %d timed out' % i)
-            t_off = self.now()
+            # The dwell counts from the end of the layer on the clock of the torch state
+            # that reported it, not from when this node got round to it.
+            t_off = self._end_stamp if self._end_stamp is not None else self.now()
             # Let the last measurements of the layer arrive (flush of the processor).
             self._wait(lambda: self.now() >= t_off + min(1.0, dwell), p['layer_timeout'])
             self._recording = False

@@ -9,6 +9,7 @@
                  each, then the report
   waam evaluate  recompute every figure and table of the report from bags alone
   waam replay    play a recorded bag into the graph on its own clock
+  waam bench     speed, throughput and memory of every stage (BENCHMARKS.md)
 """
 import argparse
 import datetime
@@ -204,6 +205,8 @@ def run_build_goal(args, goals=None):
             if r is None:
                 return None
             results.append(r)
+        if getattr(args, 'bag', None) is not None:
+            time.sleep(2.0)  # the last layer record is on its way to the recorder
         return results[0] if single else results
     finally:
         node.destroy_node()
@@ -432,6 +435,8 @@ def make_parser() -> argparse.ArgumentParser:
     add_evaluate_parser(sub)
     from waam_controller.replay import add_replay_parser
     add_replay_parser(sub)
+    from waam_controller.bench import add_bench_parser
+    add_bench_parser(sub)
     return parser
 
 

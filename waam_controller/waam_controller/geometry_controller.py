@@ -168,6 +168,8 @@ class GeometryController(Node):
             return
         self._early = None
         t_ns = to_ns(msg.header.stamp)
+        if self._pending is not None and self._pending[0] < t_ns:
+            self._tick()  # the previous period's prediction never came: answer it now
         if msg.period == 0 or self.last_command is None:
             u_prev = np.array(self.u_start, dtype=float)
         else:

@@ -12,5 +12,6 @@ cell_sim:
     lockstep: true  # advance a control period only once its command arrived
     lockstep_timeout: 2.0  # s (wall), how long to wait for a command
     wait_for_processing: true  # in lockstep, also wait until the bead geometry of period k-2 is out before simulating period k (no laser line is dropped)
+    hold_after_layer: 2.0  # s (sim) the clock may run after a layer ends before the next layer plan arrives; it then waits for the plan, so the inter-layer time is the sequencer's dwell, however long the sequencer takes
     temperature_rate: 10.0  # Hz, rate of the temperature proxy
     idle_report_rate: 1.0  # Hz, torch, feed and arc reports between layers (/clock keeps the control rate)

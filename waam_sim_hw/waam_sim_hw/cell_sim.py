@@ -54,6 +54,9 @@ PARAMS = [
     Param('lockstep_timeout', 2.0, 's (wall), how long to wait for a command', 0.001, 60.0),
     Param('wait_for_processing', True, 'in lockstep, also wait until the bead geometry of '
           'period k-2 is out before simulating period k (no laser line is dropped)'),
+    Param('hold_after_layer', 2.0, 's (sim) the clock may run after a layer ends before the '
+          'next layer plan arrives; it then waits for the plan, so the inter-layer time is '
+          "the sequencer's dwell, however long the sequencer takes", 0.2, 60.0),
     Param('temperature_rate', 10.0, 'Hz, rate of the temperature proxy', 0.1, 250.0),
     Param('idle_report_rate', 1.0, 'Hz, torch, feed and arc reports between layers '
           '(/clock keeps the control rate)', 0.1, 100.0),
@@ -94,6 +97,7 @@ class CellSim(Node):
         self.rtf = p['real_time_factor']
         self.lockstep = p['lockstep']
         self.timeout = p['lockstep_timeout']
+        self.hold_after_ns = int(round(p['hold_after_layer'] * 1e9))
         self.wait_processing = p['wait_for_processing']
         self._geometry_ns = -1          # newest bead geometry stamp seen
         self._scanned = set()           # periods of this layer whose lines were published
@@ -265,8 +269,11 @@ class CellSim(Node):
                 else:
                     self.robot.advance(self.dt)
                     self.plant.idle(self.dt)
-                    if not self.robot.in_runout:
+                    if not self.robot.in_runout and self.layer_in_progress:
                         self.layer_in_progress = False
+                        # Wait for the next plan: the dwell is counted from here.
+                        self._hold_ns = self.period_ns * (
+                            (self.k + 1) + -(-self.hold_after_ns // self.period_ns))
                 if j == self.substeps:
                     self._publish_clock(stamp)
                 self.robot.publish_state(stamp, force=j == self.substeps)

@@ -46,7 +46,7 @@ __all__ = [
     'make_strategy',
 ]
 
-STRATEGY_NAMES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
+STRATEGY_NAMES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')  # ProgramStrategy: campaigns
 
 
 def _nan(*shape) -> np.ndarray:
