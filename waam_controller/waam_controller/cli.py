@@ -267,15 +267,27 @@ def _one_goal(node, client, goal, args):
     }
 
 
+def run_recorded(args, run_dir: str, bags: str, goals):
+    """Bring the graph up with the recorder writing one bag per build into `bags`, run the
+    goals one after the other, stop the graph; the results, or None on failure."""
+    if os.path.exists(bags) and os.listdir(bags):
+        print('waam %s: %s is not empty' % (args.job, bags), file=sys.stderr)
+        return None
+    env = _domain_env(args)
+    args.bag, args.split_bags = bags, True
+    graph = _start_graph(args, run_dir, env)
+    try:
+        return run_build_goal(args, goals)
+    finally:
+        graph.stop()
+
+
 def cmd_campaign(args) -> int:
     """Run the walls of a data campaign through the graph, one bag per wall."""
     from waam_controller.core.campaign import campaign
     from waam_interfaces.action import BuildPart
     run_dir = _run_dir(args, 'campaign')
     bags = os.path.join(run_dir, 'bags')
-    if os.path.exists(bags) and os.listdir(bags):
-        print('waam campaign: %s is not empty' % bags, file=sys.stderr)
-        return 1
     walls = campaign(n_levels=args.levels, n_layers=args.layers, seed=args.seed)
     if args.walls:
         walls = [w for w in walls if w.wall in set(args.walls)]
@@ -286,13 +298,7 @@ def cmd_campaign(args) -> int:
             build_id=w.build_id, strategy='program', n_layers=args.layers, dwell=args.dwell,
             program_layer=[int(x) for x in layer], program_fraction=frac.tolist(),
             program_torch_speed=v_t.tolist(), program_wire_feed_rate=v_w.tolist()))
-    env = _domain_env(args)
-    args.bag, args.split_bags = bags, True
-    graph = _start_graph(args, run_dir, env)
-    try:
-        results = run_build_goal(args, goals)
-    finally:
-        graph.stop()
+    results = run_recorded(args, run_dir, bags, goals)
     if results is None:
         return 1
     summary = {'run_dir': run_dir, 'bags': bags, 'walls': [
@@ -328,18 +334,9 @@ def cmd_experiment(args) -> int:
     os.makedirs(run_dir, exist_ok=True)
     args.out = run_dir
     bags = os.path.join(run_dir, 'bags')
-    if os.path.exists(bags) and os.listdir(bags):
-        print('waam experiment: %s is not empty' % bags, file=sys.stderr)
-        return 1
     goals = [BuildPart.Goal(build_id='%02d-%s' % (i, s), strategy=s, n_layers=args.layers,
                             dwell=args.dwell) for i, s in enumerate(strategies)]
-    env = _domain_env(args)
-    args.bag, args.split_bags = bags, True
-    graph = _start_graph(args, run_dir, env)
-    try:
-        results = run_build_goal(args, goals)
-    finally:
-        graph.stop()
+    results = run_recorded(args, run_dir, bags, goals)
     if results is None:
         return 1
     builds = [load_build(os.path.join(bags, g.build_id)) for g in goals]

@@ -1,0 +1,52 @@
+"""The long jobs end to end in small: a one-wall campaign gives a bag that training reads,
+and a two-strategy experiment gives its bags, the SD table and a report from the bags."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip('rclpy')
+from conftest import next_domain_id  # noqa: E402
+
+
+def waam(*args, timeout=600):
+    proc = subprocess.run([sys.executable, '-m', 'waam_controller.cli'] + list(args),
+                          capture_output=True, text=True, timeout=timeout)
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+def test_campaign_wall_trains(tmp_path):
+    out = tmp_path / 'campaign'
+    code, log = waam('campaign', '--walls', '10', '--layers', '1', '--dwell', '2', '--out',
+                     str(out), '--json', str(tmp_path / 'c.json'), '--domain-id',
+                     str(next_domain_id()))
+    assert code == 0, log
+    summary = json.load(open(tmp_path / 'c.json'))
+    assert [w['layers_done'] for w in summary['walls']] == [1]
+    from waam_model.data.sources import load_sequences
+    seqs = load_sequences([summary['bags']])
+    assert len(seqs) == 1 and len(seqs[0]) > 50
+    v_t = seqs[0].u[:, 0]
+    assert v_t.max() - v_t.min() > 0.001  # the program varies the torch speed in the layer
+
+
+def test_experiment_writes_bags_table_and_report(tmp_path):
+    out = tmp_path / 'exp'
+    code, log = waam('experiment', '--strategies', 'baseline,rnn', '--layers', '1',
+                     '--dwell', '2', '--out', str(out), '--json', str(tmp_path / 'e.json'),
+                     '--domain-id', str(next_domain_id()))
+    assert code == 0, log
+    assert 'height(EX)' in log and 'rnn' in log
+    res = json.load(open(tmp_path / 'e.json'))
+    assert [b['strategy'] for b in res['builds']] == ['baseline', 'rnn']
+    assert sorted(os.listdir(res['bags'])) == ['00-baseline', '01-rnn']
+    report = open(os.path.join(res['report'], 'report.md')).read()
+    assert 'Height and width standard deviation' in report
+    again = tmp_path / 'again'
+    code, log = waam('evaluate', res['bags'], '--out', str(again))
+    assert code == 0, log
+    a = json.load(open(os.path.join(res['report'], 'report.json')))
+    b = json.load(open(again / 'report.json'))
+    assert a['sd_table'] == b['sd_table']
