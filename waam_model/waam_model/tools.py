@@ -58,6 +58,7 @@ from typing import Callable, Dict, Iterable, List, Optional
 
 import numpy as np
 import torch
+from waam_common.tables import format_table
 
 from .core import (compute_normalisation, Dataset, evaluate, fit_sequences, LogLogModel,
                    make_model, ModelFileError, save_dataset, save_model, STRUCTURES,
@@ -98,16 +99,6 @@ def write_json(path, obj) -> Path:
     return path
 
 
-def format_table(headers: Iterable[str], rows: Iterable[Iterable[str]]) -> str:
-    """Markdown pipe table with padded columns (readable as plain text too)."""
-    table = [list(headers)] + [list(r) for r in rows]
-    widths = [max(len(r[j]) for r in table) for j in range(len(table[0]))]
-
-    def line(cells):
-        return '| ' + ' | '.join(c.ljust(w) for c, w in zip(cells, widths)) + ' |'
-
-    sep = '|' + '|'.join('-' * (w + 2) for w in widths) + '|'
-    return '\n'.join([line(table[0]), sep] + [line(r) for r in table[1:]])
 
 
 def _fmt(x: Optional[float], scale: float = 1.0, spec: str = '.3f') -> str:

@@ -55,6 +55,7 @@ import sys
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
+from waam_common.tables import format_table
 
 from waam_controller.core.stats import build_summary, layer_statistics
 from waam_controller.report.bags import BagError, BuildData, find_bags, LayerData, \
@@ -426,16 +427,6 @@ def _fmt(x, scale: float = MM, spec: str = '.3f') -> str:
     return format(x * scale, spec)
 
 
-def format_table(headers, rows) -> str:
-    """Markdown pipe table with padded columns (readable as plain text too)."""
-    table = [list(headers)] + [list(r) for r in rows]
-    widths = [max(len(r[j]) for r in table) for j in range(len(table[0]))]
-
-    def line(cells):
-        return '| ' + ' | '.join(c.ljust(w) for c, w in zip(cells, widths)) + ' |'
-
-    sep = '|' + '|'.join('-' * (w + 2) for w in widths) + '|'
-    return '\n'.join([line(table[0]), sep] + [line(r) for r in table[1:]])
 
 
 def sd_table_text(report: dict) -> str:
