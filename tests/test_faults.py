@@ -19,7 +19,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, 'helpers'))
 sys.path.insert(0, HERE)
 from procs import ros_env  # noqa: E402
-from test_graph_build import check_commands, read_bag, run_build  # noqa: E402
+from test_graph_build import check_commands, DU_MAX, read_bag, run_build, U_MAX, U_MIN  # noqa: E402,E501
 
 from conftest import next_domain_id  # noqa: E402
 from waam_controller.graph import default_graph, Graph  # noqa: E402
@@ -91,6 +91,94 @@ def test_power_source_refusing_arc_stops_the_build_safely(tmp_path):
     assert not any(m.arc_on for _, m in topics['/arc_state'])
 
 
+#: scanner fault -> (a diagnostic that must name it, invalid geometries expected)
+SCANNER_FAULTS = {
+    'blackout': ('no laser lines for', False),
+    'nan_heights': ('invalid bead geometry', True),
+    'inf_points': (None, False),   # half the points are readable: a valid measurement
+    'empty': ('invalid bead geometry', True),
+    'unsorted': (None, False),     # sorted by the extractor: still a valid measurement
+    'oversized': ('invalid bead geometry', True),
+    'duplicate': ('dropped a duplicated laser line', False),
+    'reorder': ('dropped a out-of-order laser line', False),
+}
+
+
+@pytest.mark.parametrize('fault', sorted(SCANNER_FAULTS))
+def test_scanner_fault_mid_layer(tmp_path, fault):
+    """The scanner misbehaves for 1 s, 3 s into the layer, then recovers."""
+    expected, invalid = SCANNER_FAULTS[fault]
+    pdir = params_dir(tmp_path, 'waam_scanner', 'line_scanner', fault=fault, fault_layer=0,
+                      fault_start=3.0, fault_duration=1.0)
+    result, _, _ = run_build(tmp_path, 'rnn', layers=1, dwell=1.0,
+                             extra=['--params-dir', pdir])
+    assert result['success'], result['message']
+    topics = read_bag(result['bag'])
+    check_commands(topics, 'rnn')
+    geoms = [m for _, m in topics['/bead_geometry']]
+    valid = [g for g in geoms if g.valid]
+    # nothing unreadable is reported as a measurement, and the measurements are plausible
+    assert valid and all(np.isfinite([g.layer_height, g.width, g.total_height]).all()
+                         for g in valid)
+    assert all(0.0 < g.layer_height < 0.005 and 0.002 < g.width < 0.012 for g in valid)
+    assert all(not np.isfinite(g.layer_height) for g in geoms if not g.valid)
+    stamps = np.array([g.header.stamp.sec + g.header.stamp.nanosec * 1e-9 for g in geoms])
+    t0 = stamps.min()
+    window = (stamps > t0 + 3.2) & (stamps < t0 + 3.9)
+    after = stamps > t0 + 5.0
+    bad = [not g.valid for g, w in zip(geoms, window) if w]
+    if fault == 'blackout':
+        assert not window.any(), 'geometry while the scanner was dark'
+        assert np.diff(np.sort(stamps)).max() > 0.9
+    elif invalid:
+        assert bad and all(bad)
+    else:
+        assert window.any() and not any(bad)
+    later = [g.valid for g, a in zip(geoms, after) if a]
+    assert later and np.mean(later) > 0.9, 'the measurement recovers after the fault'
+    msgs = diagnostics(topics)
+    if expected:
+        assert any(expected in m for m in msgs), msgs
+    assert result['layers'][0]['fallback_count'] == 0
+
+
+def _rate_limited_to_applied(topics):
+    """Each command within the bounds and within du_max of the input applied in the
+    period before (control_step.input_previous: the torch speed commanded and the feed the
+    feeder applied), which is what the hardware sees change."""
+    for _, st in topics['/control_step']:
+        u, prev = np.array(st.input), np.array(st.input_previous)
+        assert np.all(u >= U_MIN - 1e-12) and np.all(u <= U_MAX + 1e-12)
+        assert np.all(np.abs(u - prev) <= DU_MAX + 1e-12), (st.period, u, prev)
+
+
+def test_feeder_clipping_commands(tmp_path):
+    """A feeder whose top speed (50 mm/s) is below the nominal 63.5 mm/s clips."""
+    pdir = params_dir(tmp_path, 'waam_sim_hw', 'wire_feed_driver', max_rate=0.05)
+    result, _, _ = run_build(tmp_path, 'rnn', layers=1, dwell=1.0, extra=['--params-dir', pdir])
+    assert result['success'], result['message']
+    topics = read_bag(result['bag'])
+    feeds = [m for _, m in topics['/wire_feed_state'] if m.arc_on and m.period > 0]
+    assert feeds and all(m.applied <= 0.05 + 1e-9 for m in feeds)
+    assert any(m.clipped for m in feeds)
+    _rate_limited_to_applied(topics)
+    # the controller follows what the feeder applies: it commands within reach of it
+    steps = [m for _, m in topics['/control_step'] if m.period > 5]
+    assert all(m.input[1] <= 0.05 + DU_MAX[1] + 1e-9 for m in steps)
+    assert any('clipped to 50.0 mm/s' in d for d in diagnostics(topics))
+
+
+def test_feeder_rejecting_commands(tmp_path):
+    pdir = params_dir(tmp_path, 'waam_sim_hw', 'wire_feed_driver', reject_commands=True)
+    result, _, _ = run_build(tmp_path, 'rnn', layers=1, dwell=1.0, extra=['--params-dir', pdir])
+    assert result['success'], result['message']
+    topics = read_bag(result['bag'])
+    feeds = [m.applied for _, m in topics['/wire_feed_state'] if m.arc_on and m.period > 0]
+    assert feeds and np.ptp(feeds) == 0.0       # it holds one feed whatever is commanded
+    _rate_limited_to_applied(topics)
+    assert any('ignored (the feeder rejects commands)' in d for d in diagnostics(topics))
+
+
 class GraphRun:
     """The graph of `waam build`, driven by an action client in this process."""
 
@@ -124,7 +212,7 @@ class GraphRun:
     def send(self, **goal):
         from waam_controller.cli import wait_recorder
         assert self.spin_until(self.client.server_is_ready, 60.0)
-        assert wait_recorder(self.node, 30.0)
+        assert wait_recorder(self.node, 30.0, lambda: self.ex.spin_once(timeout_sec=0.05))
         future = self.client.send_goal_async(BuildPart.Goal(**goal), feedback_callback=lambda
                                              m: self.feedback.append(m.feedback))
         # A killed server's endpoints linger in discovery for a while; the new one answers.
@@ -172,11 +260,30 @@ def test_sequencer_killed_between_layers_resumes_the_build(graph_run):
 
 def test_prediction_node_killed_mid_layer_and_restarted(graph_run):
     g = graph_run
+    from waam_common import qos
+    from waam_interfaces.msg import ControlStep
+    from std_srvs.srv import SetBool
+    periods, fallbacks = [], []
+    g.node.create_subscription(
+        ControlStep, 'control_step',
+        lambda m: (periods.append((m.layer, m.period)),
+                   m.fallback_reason and fallbacks.append(m.layer)), qos.CONTROL)
+    pause = g.node.create_client(SetBool, 'pause_simulation')
+
+    def set_pause(on):
+        future = pause.call_async(SetBool.Request(data=on))
+        assert g.spin_until(future.done, 30.0) and future.result().success
     result = g.send(build_id='kill-pred', strategy='rnn', n_layers=2, dwell=5.0)
-    time.sleep(3.0)  # well into layer 0
+    # well into layer 0 (a layer takes a few seconds of wall time)
+    assert g.spin_until(lambda: (0, 20) in periods, 120.0)
     g.graph.kill('rnn_prediction')
-    time.sleep(1.0)
+    assert g.spin_until(lambda: len(fallbacks) >= 3, 60.0), 'no fallback without predictions'
+    # The sim clock waits while the node restarts (seconds of wall time: torch import), so
+    # the rest of layer 0 and layer 1 see it back.
+    set_pause(True)
     g.graph.restart('rnn_prediction')
+    time.sleep(1.0)  # its subscriptions match
+    set_pause(False)
     assert g.spin_until(result.done, 300.0)
     r = result.result().result
     assert r.success, r.message

@@ -5,10 +5,16 @@ the reliability and durability its publishers offer (as rosbag2 does), and write
 serialized messages unchanged with the message definitions embedded, stamped with the
 receive time on the node clock (sim time in simulation). With sqlite3 storage it commits
 and rewrites metadata.yaml every `checkpoint_period`, so a SIGKILL loses at most that.
+
+It publishes, latched on `recorder_status`, which topics it records and for each how many
+of the publishers in the graph its subscription has matched (`matched/known`): a build
+should start only once the control-path topics are all matched, or their first messages
+are published before the middleware connects them to the recorder and are not in the bag.
 """
 import importlib
 import os
 
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -55,6 +61,9 @@ class BagRecorder(Node):
         self._latched = {}          # topic -> (type, last message) to repeat in a new bag
         self._build = None
         self.skipped = set()
+        self._status = None
+        self._status_pub = self.create_publisher(DiagnosticStatus, 'recorder_status',
+                                                 qos.LATCHED)
         if p['bag_path']:
             if p['split_by_build']:
                 os.makedirs(p['bag_path'], exist_ok=True)
@@ -110,6 +119,24 @@ class BagRecorder(Node):
                 cls, topic,
                 lambda data, t=topic, n=type_name, keep=latched: self._write(t, n, data, keep),
                 profile, raw=True)
+        self._publish_status()  # the matched counts change without new topics
+
+    def matched(self) -> dict:
+        """topic -> (publishers matched by our subscription, publishers in the graph)."""
+        return {t: (sub.get_publisher_count(), len(self.get_publishers_info_by_topic(t)))
+                for t, sub in self._subs.items()}
+
+    def _publish_status(self) -> None:
+        values = sorted(self.matched().items())
+        key = tuple(values)
+        if key == self._status:
+            return
+        self._status = key
+        st = DiagnosticStatus(level=DiagnosticStatus.OK, name='bag_recorder',
+                              hardware_id=self.bags[-1] if self.bags else '',
+                              message='recording %d topics' % len(values))
+        st.values = [KeyValue(key=t, value='%d/%d' % mk) for t, mk in values]
+        self._status_pub.publish(st)
 
     def _qos_for(self, topic: str) -> QoSProfile:
         infos = self.get_publishers_info_by_topic(topic)

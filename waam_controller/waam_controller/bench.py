@@ -255,14 +255,8 @@ def _yaml_params(ref: str) -> dict:
 def controller_config():
     """ControllerConfig built from the installed geometry_controller.yaml, as the node does."""
     from waam_controller.core.qp import ControllerConfig
-    p = _yaml_params('waam_controller:geometry_controller.yaml')
-    band = tuple(p['vpd_band']) if p['vpd_band'][1] > 0.0 else None
-    return ControllerConfig(
-        lam=p['regularisation'], weights=p['weights'], du_max=p['max_increment'],
-        u_min=p['input_min'], u_max=p['input_max'], alpha=p['step_size'],
-        control_rate=p['control_rate'], target=p['target'], u_nominal=p['nominal_input'],
-        vpd_band=band, fallback=p['fallback'],
-        dh_max_target=p['max_layer_height_target']).validate()
+    return ControllerConfig.from_node_params(
+        _yaml_params('waam_controller:geometry_controller.yaml')).validate()
 
 
 def machine_info() -> dict:

@@ -18,9 +18,8 @@ import uuid
 
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import SetBool
 from waam_common import qos
@@ -65,8 +64,6 @@ class BuildSequencer(Node):
         super().__init__('build_sequencer', **kwargs)
         self.p = declare_all(self, PARAMS)
         self._lock = threading.Lock()
-        data = MutuallyExclusiveCallbackGroup()
-        self._cb = ReentrantCallbackGroup()
         self.torch = None
         self.arc = None
         self.active_model = None
@@ -74,28 +71,19 @@ class BuildSequencer(Node):
         self._recording = False
         self._plan_pub = self.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
         self._record_pub = self.create_publisher(LayerRecord, 'layer_record', qos.RECORD)
-        self.create_subscription(TorchState, 'torch_state', self._on_torch, qos.STATE,
-                                 callback_group=data)
-        self.create_subscription(ArcState, 'arc_state', self._on_arc, qos.LATCHED,
-                                 callback_group=data)
-        self.create_subscription(BeadGeometry, 'bead_geometry', self._on_geometry, qos.CONTROL,
-                                 callback_group=data)
-        self.create_subscription(ControlStep, 'control_step', self._on_step, qos.CONTROL,
-                                 callback_group=data)
-        self.create_subscription(WireFeedState, 'wire_feed_state', self._on_feed, qos.CONTROL,
-                                 callback_group=data)
-        self.create_subscription(Temperature, 'temperature_proxy', self._on_temp, qos.CONTROL,
-                                 callback_group=data)
-        self.create_subscription(ModelInfo, 'active_model', self._on_model, qos.LATCHED,
-                                 callback_group=data)
-        self._arc_client = self.create_client(SetBool, 'arc_enable', callback_group=self._cb)
-        self._tune_client = self.create_client(FineTune, 'fine_tune', callback_group=self._cb)
-        self._pause_client = self.create_client(SetBool, 'pause_simulation',
-                                                callback_group=self._cb)
+        self.create_subscription(TorchState, 'torch_state', self._on_torch, qos.STATE)
+        self.create_subscription(ArcState, 'arc_state', self._on_arc, qos.LATCHED)
+        self.create_subscription(BeadGeometry, 'bead_geometry', self._on_geometry, qos.CONTROL)
+        self.create_subscription(ControlStep, 'control_step', self._on_step, qos.CONTROL)
+        self.create_subscription(WireFeedState, 'wire_feed_state', self._on_feed, qos.CONTROL)
+        self.create_subscription(Temperature, 'temperature_proxy', self._on_temp, qos.CONTROL)
+        self.create_subscription(ModelInfo, 'active_model', self._on_model, qos.LATCHED)
+        self._arc_client = self.create_client(SetBool, 'arc_enable')
+        self._tune_client = self.create_client(FineTune, 'fine_tune')
+        self._pause_client = self.create_client(SetBool, 'pause_simulation')
         self._server = ActionServer(self, BuildPart, 'build_part', self._execute,
                                     goal_callback=self._on_goal,
-                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
-                                    callback_group=self._cb)
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT)
         self._busy = False
         self._end_stamp = None
 
@@ -180,13 +168,30 @@ class BuildSequencer(Node):
         return GoalResponse.ACCEPT
 
     # --- the build ----------------------------------------------------------------------
-    def _execute(self, goal_handle):
+    async def _execute(self, goal_handle):
+        """Run the build in a worker thread and await it: the executor stays free.
+
+        The build blocks (it waits on the clock, the torch and service answers) while
+        one single-threaded executor keeps serving the data callbacks, the service
+        answers and the action; a MultiThreadedExecutor costs about ten times as much
+        CPU per message (measured on this graph), which a 250 Hz cell cannot spare.
+        """
         self._busy = True
-        try:
-            return self._build(goal_handle)
-        finally:
-            self._busy = False
-            self._recording = False
+        done = Future()
+        executor = self.executor
+
+        def work():
+            try:
+                done.set_result(self._build(goal_handle))
+            except BaseException as err:  # surfaces in the action server's task
+                done.set_exception(err)
+            finally:
+                self._busy = False
+                self._recording = False
+                if executor is not None:
+                    executor.wake()
+        threading.Thread(target=work, name='build', daemon=True).start()
+        return await done
 
     def _build(self, goal_handle):
         g = goal_handle.request
@@ -414,8 +419,7 @@ def to_msg(st) -> LayerStats:
 
 
 def main(args=None):
-    raise SystemExit(run_node(BuildSequencer, args,
-                            executor_factory=lambda: MultiThreadedExecutor(4)))
+    raise SystemExit(run_node(BuildSequencer, args))
 
 
 if __name__ == '__main__':

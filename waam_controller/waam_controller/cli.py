@@ -213,22 +213,54 @@ def run_build_goal(args, goals=None):
         rclpy.try_shutdown()
 
 
+SETTLE_S = 1.0
 RECORDED = ('/process_command', '/wire_feed_state', '/control_step', '/bead_geometry',
             '/line_profile', '/torch_state', '/prediction')
 
 
-def wait_recorder(node, timeout: float) -> bool:
-    """Block until the recorder listens on the control-path topics (it discovers them).
+def wait_recorder(node, timeout: float, spin_once=None) -> bool:
+    """Block until the recorder has matched every publisher of the control-path topics.
 
-    Graph queries need no spinning: the middleware keeps the graph up to date.
+    The recorder says so on its latched `recorder_status` (matched/known per topic); the
+    graph alone cannot tell whether the middleware has connected a publisher to it yet.
+    `spin_once()` spins the executor `node` is in (default: rclpy.spin_once(node)).
     """
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from waam_common import qos
+    state = {}
+
+    def on_status(msg):
+        state.update({kv.key: kv.value for kv in msg.values})
+    sub = node.create_subscription(DiagnosticStatus, 'recorder_status', on_status,
+                                   qos.LATCHED)
+
+    def ready():
+        for topic in RECORDED:
+            matched, _, known = state.get(topic, '0/0').partition('/')
+            if int(known or 0) < 1 or int(matched) < int(known):
+                return False
+        return True
+    def spin():
+        if spin_once is None:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        else:
+            spin_once()
     end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if all('bag_recorder' in {i.node_name for i in node.get_subscriptions_info_by_topic(t)}
-               for t in RECORDED):
-            return True
-        time.sleep(0.1)
-    return False
+    try:
+        while time.monotonic() < end:
+            spin()
+            if ready():
+                # The recorder sees its side of each match; the publisher's side (which
+                # decides whether it sends) completes moments later and cannot be seen
+                # from here: give it a second.
+                settle = time.monotonic() + SETTLE_S
+                while time.monotonic() < settle:
+                    spin()
+                return True
+        return False
+    finally:
+        node.destroy_subscription(sub)
 
 
 def _one_goal(node, client, goal, args):
@@ -434,6 +466,8 @@ def make_parser() -> argparse.ArgumentParser:
     add_replay_parser(sub)
     from waam_controller.bench import add_bench_parser
     add_bench_parser(sub)
+    from waam_controller.offline import add_offline_parser
+    add_offline_parser(sub)
     return parser
 
 

@@ -68,13 +68,7 @@ class GeometryController(Node):
             if len(p[name]) != 2:
                 raise ParameterError("parameter '%s': value %r must hold 2 numbers"
                                      % (name, p[name]))
-        band = tuple(p['vpd_band']) if p['vpd_band'][1] > 0.0 else None
-        self.config = ControllerConfig(
-            lam=p['regularisation'], weights=p['weights'], du_max=p['max_increment'],
-            u_min=p['input_min'], u_max=p['input_max'], alpha=p['step_size'],
-            control_rate=p['control_rate'], target=p['target'], u_nominal=p['nominal_input'],
-            vpd_band=band, fallback=p['fallback'], dh_max_target=p['max_layer_height_target'],
-            max_iter=p['qp_max_iterations'])
+        self.config = ControllerConfig.from_node_params(p)
         try:
             self.config.validate()
         except ValueError as err:

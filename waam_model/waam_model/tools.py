@@ -184,11 +184,17 @@ def _add_common(p: argparse.ArgumentParser, epochs_help: str) -> None:
     p.add_argument('--json', type=Path, metavar='PATH',
                    help='also write the figures as JSON (SI units) to PATH')
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
+    p.add_argument('--threads', type=_positive_int, default=1,
+                   help='torch CPU threads (default: %(default)s; models this small train '
+                        'several times faster on one thread than on two: see BENCHMARKS.md)')
 
 
 def _guarded(name: str, job: Callable[[argparse.Namespace], int],
              args: argparse.Namespace) -> int:
     """Run ``job(args)``; data and training errors -> a one-line message on stderr, status 1."""
+    threads = getattr(args, 'threads', None)
+    if threads:
+        torch.set_num_threads(threads)
     try:
         return job(args)
     except (ValueError, ModelFileError, FloatingPointError, OSError) as exc:

@@ -17,6 +17,12 @@ from waam_interfaces.msg import LineProfile, TorchState
 from waam_scanner.conversions import to_float32_array
 from waam_scanner.core.profile import lateral_grid, render_profile, ScannerParams
 
+#: Injectable faults (names that no YAML parser reads as numbers): no lines; NaN heights;
+#: every other point infinite; no points; points in random order;
+#: 100 times the points; every line sent twice; pairs of lines sent in swapped order.
+FAULTS = ('none', 'blackout', 'nan_heights', 'inf_points', 'empty', 'unsorted', 'oversized',
+          'duplicate', 'reorder')
+
 PARAMS = [
     Param('rate', 250.0, 'Hz, line rate (stand-alone; in cell_sim the simulator sets it)',
           1.0, 2000.0),
@@ -34,6 +40,12 @@ PARAMS = [
           0.0, 1.0),
     Param('test_wall_width', 0.0052, 'm, stand-alone only: width of the static test wall',
           0.0, 0.05),
+    Param('fault', 'none', 'fault injection (tests): what the scanner does wrong for '
+          '`fault_duration` seconds from `fault_start` seconds after the first line of layer '
+          '`fault_layer`', choices=FAULTS),
+    Param('fault_layer', 0, 'layer of the injected fault', 0, 100000),
+    Param('fault_start', 3.0, 's after the first line of the layer', 0.0, 3600.0),
+    Param('fault_duration', 1.0, 's the fault lasts', 0.0, 3600.0),
 ]
 
 
@@ -51,6 +63,10 @@ class LineScanner(Node):
         self._rng = np.random.default_rng(p['seed'])
         self._frame = p['frame_id']
         self._y = to_float32_array(lateral_grid(self.params))
+        self._fault = (p['fault'], p['fault_layer'], p['fault_start'], p['fault_duration'])
+        self._layer_t0 = {}         # layer -> stamp of its first line, s
+        self._held = None           # 'reorder': the line held back
+        self.faulty_lines = 0
         self._pub = self.create_publisher(LineProfile, 'line_profile',
                                           qos.RELIABLE_SENSOR if p['reliable'] else qos.SENSOR)
         self._torch = None
@@ -76,7 +92,50 @@ class LineScanner(Node):
         m.torch_s = torch_s
         m.y = self._y
         m.z = to_float32_array(z)
+        fault = self._active_fault(stamp, layer)
+        if fault == 'none':
+            self._publish(m)
+            return
+        self.faulty_lines += 1
+        if fault == 'blackout':
+            return
+        if fault in ('nan_heights', 'inf_points'):
+            bad = np.asarray(z, dtype=np.float32).copy()
+            bad[::2 if fault == 'inf_points' else 1] = (np.nan if fault == 'nan_heights'
+                                                          else np.inf)
+            m.z = to_float32_array(bad)
+        elif fault == 'empty':
+            m.y, m.z = to_float32_array([]), to_float32_array([])
+        elif fault == 'unsorted':
+            order = self._rng.permutation(len(self._y))
+            m.y = to_float32_array(np.asarray(self._y)[order])
+            m.z = to_float32_array(np.asarray(z)[order])
+        elif fault == 'oversized':
+            m.y = to_float32_array(np.tile(np.asarray(self._y), 100))
+            m.z = to_float32_array(np.tile(np.asarray(z), 100))
+        elif fault == 'duplicate':
+            self._pub.publish(m)
+        elif fault == 'reorder':
+            if self._held is None:
+                self._held = m
+                return
+            self._pub.publish(m)
+            m, self._held = self._held, None
         self._pub.publish(m)
+
+    def _publish(self, m: LineProfile) -> None:
+        if self._held is not None:  # the fault is over: the held line goes out late
+            self._pub.publish(self._held)
+            self._held = None
+        self._pub.publish(m)
+
+    def _active_fault(self, stamp, layer: int) -> str:
+        kind, f_layer, start, duration = self._fault
+        t = stamp.sec + stamp.nanosec * 1e-9
+        t0 = self._layer_t0.setdefault(layer, t)
+        if kind == 'none' or layer != f_layer or not (start <= t - t0 < start + duration):
+            return 'none'
+        return kind
 
     def _on_torch(self, msg: TorchState) -> None:
         self._torch = msg

@@ -6,6 +6,11 @@ their stamps on the sim or wall clock) are aggregated into one `BeadGeometry`, t
 the path position the scanner measured. The layer height increment is measured against the
 previous layer's surface as this node recorded it, looked up by absolute path position, so
 back-and-forth layers line up.
+
+Lines whose stamp repeats or goes back in time within a layer are dropped (a period already
+aggregated cannot take them) and counted; a gap of more than `gap_warning` between two lines
+of a layer (the scanner stopped) is reported. Each kind is reported on `diagnostics` once per
+layer, with the running counts.
 """
 import math
 
@@ -14,7 +19,7 @@ from rclpy.node import Node
 from waam_common import qos
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param
-from waam_common.stamps import to_sec, to_stamp
+from waam_common.stamps import to_ns, to_sec, to_stamp
 from waam_interfaces.msg import BeadGeometry, LineProfile
 
 from waam_scanner.conversions import profile_points
@@ -30,6 +35,8 @@ PARAMS = [
     Param('bin_width', 0.0005, 'm, path bin of the recorded layer surface', 1e-5, 0.01),
     Param('reliable_input', False, 'subscribe to line_profile reliably (only matches a '
           'scanner that publishes reliably, as the simulator does)'),
+    Param('gap_warning', 0.2, 's, a longer pause between two lines of a layer is reported',
+          0.001, 60.0),
     Param('flush_delay', 0.2, 's, how long after a period ends its geometry is published '
           'when no newer line arrives', 0.0, 10.0),
 ]
@@ -53,6 +60,11 @@ class ProfileProcessor(Node):
         self._geoms, self._s = [], []
         self._last_window_seen = None
         self.invalid_lines = 0
+        self.gap_warning = p['gap_warning']
+        self.dropped = {'duplicated': 0, 'out_of_order': 0}
+        self.gaps = 0
+        self._last_ns = None         # stamp of the newest line of this layer
+        self._warned = set()         # kinds reported in this layer
         self._pub = self.create_publisher(BeadGeometry, 'bead_geometry', qos.CONTROL)
         self._diag = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
         self.create_subscription(LineProfile, 'line_profile', self.on_profile,
@@ -60,6 +72,8 @@ class ProfileProcessor(Node):
         self.create_timer(self.period, self._flush_if_due)
 
     def on_profile(self, msg: LineProfile) -> None:
+        if not self._check_stamp(msg):
+            return
         t = to_sec(msg.header.stamp)
         window = math.floor(t / self.period + 1e-9)
         if self._window is not None and (window > self._window or msg.layer != self.layer):
@@ -78,6 +92,39 @@ class ProfileProcessor(Node):
             self.invalid_lines += 1
         self._geoms.append(g)
         self._s.append(msg.s)
+
+    def _check_stamp(self, msg: LineProfile) -> bool:
+        """False for a line to drop (duplicated or older stamp); reports gaps."""
+        t_ns = to_ns(msg.header.stamp)
+        if msg.layer != self.layer:
+            self._last_ns, self._warned = None, set()
+        last, self._last_ns = self._last_ns, t_ns if self._last_ns is None else max(
+            t_ns, self._last_ns)
+        if last is None:
+            return True
+        if t_ns <= last:
+            kind = 'duplicated' if t_ns == last else 'out_of_order'
+            self.dropped[kind] += 1
+            self._warn(kind, msg, 'dropped a %s laser line (stamp %.4f s, newest %.4f s)'
+                       % (kind.replace('_', '-'), t_ns * 1e-9, last * 1e-9))
+            return False
+        gap = (t_ns - last) * 1e-9
+        if gap > self.gap_warning:
+            self.gaps += 1
+            self._warn('gap', msg, 'no laser lines for %.2f s (scanner stopped?) up to '
+                       's = %.4f m' % (gap, msg.s))
+        return True
+
+    def _warn(self, kind: str, msg: LineProfile, text: str) -> None:
+        if kind in self._warned:
+            return
+        self._warned.add(kind)
+        self.get_logger().warn(text)
+        self._diagnose(msg.header.stamp, text, [
+            KeyValue(key='layer', value=str(msg.layer)),
+            KeyValue(key='duplicated_lines_total', value=str(self.dropped['duplicated'])),
+            KeyValue(key='out_of_order_lines_total', value=str(self.dropped['out_of_order'])),
+            KeyValue(key='gaps_total', value=str(self.gaps))])
 
     def _flush_if_due(self) -> None:
         if self._window is None:
@@ -115,14 +162,17 @@ class ProfileProcessor(Node):
         self._pub.publish(m)
 
     def _report(self, m: BeadGeometry) -> None:
+        self._diagnose(m.header.stamp, 'invalid bead geometry: ' + m.reason, [
+            KeyValue(key='layer', value=str(m.layer)),
+            KeyValue(key='s', value='%.4f' % m.s),
+            KeyValue(key='invalid_lines_total', value=str(self.invalid_lines))])
+
+    def _diagnose(self, stamp, message: str, values) -> None:
         d = DiagnosticArray()
-        d.header.stamp = m.header.stamp
+        d.header.stamp = stamp
         st = DiagnosticStatus(level=DiagnosticStatus.WARN, name='profile_processor',
-                              message='invalid bead geometry: ' + m.reason,
-                              hardware_id='line_scanner')
-        st.values = [KeyValue(key='layer', value=str(m.layer)),
-                     KeyValue(key='s', value='%.4f' % m.s),
-                     KeyValue(key='invalid_lines_total', value=str(self.invalid_lines))]
+                              message=message, hardware_id='line_scanner')
+        st.values = list(values)
         d.status = [st]
         self._diag.publish(d)
 

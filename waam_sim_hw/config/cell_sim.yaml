@@ -14,4 +14,6 @@ cell_sim:
     wait_for_processing: true  # in lockstep, also wait until the bead geometry of period k-2 is out before simulating period k (no laser line is dropped)
     hold_after_layer: 2.0  # s (sim) the clock may run after a layer ends before the next layer plan arrives; it then waits for the plan, so the inter-layer time is the sequencer's dwell, however long the sequencer takes
     temperature_rate: 10.0  # Hz, rate of the temperature proxy
-    idle_report_rate: 1.0  # Hz, torch, feed and arc reports between layers (/clock keeps the control rate)
+    idle_report_rate: 1.0  # Hz, torch, feed and arc reports between layers
+    idle_clock_step: 1.0  # s (sim), /clock step in the dwell once hold_after_layer has passed
+    idle_clock_rate: 200.0  # Hz (wall), most /clock messages per second while no layer runs

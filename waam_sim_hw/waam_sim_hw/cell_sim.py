@@ -15,7 +15,10 @@ of period k-1), then waits for the `process_command` stamped t_k (lockstep), or 
 command. It then simulates the period at the robot feedback rate, streaming torch states,
 joint states and laser lines. Between layers it runs free, at `real_time_factor` (0: as
 fast as it can), and it stops the clock while `pause_simulation` holds it (used by the
-sequencer while it fine-tunes, so sim builds stay deterministic).
+sequencer while it fine-tunes, so sim builds stay deterministic). For the first
+`hold_after_layer` seconds after a layer the clock keeps the control period; for the rest
+of the dwell it steps by `idle_clock_step` (never past the next layer start), since every
+node on sim time handles every /clock message and nothing runs between layers.
 """
 import importlib
 import sys
@@ -58,8 +61,14 @@ PARAMS = [
           'next layer plan arrives; it then waits for the plan, so the inter-layer time is '
           "the sequencer's dwell, however long the sequencer takes", 0.2, 60.0),
     Param('temperature_rate', 10.0, 'Hz, rate of the temperature proxy', 0.1, 250.0),
-    Param('idle_report_rate', 1.0, 'Hz, torch, feed and arc reports between layers '
-          '(/clock keeps the control rate)', 0.1, 100.0),
+    Param('idle_report_rate', 1.0, 'Hz, torch, feed and arc reports between layers',
+          0.1, 100.0),
+    Param('idle_clock_step', 1.0, 's (sim), step of /clock while no layer runs and none has '
+          'just ended (the dwell up to the next layer start; the plant cools in one call); '
+          'the control period or less: /clock keeps the control rate throughout', 0.001, 60.0),
+    Param('idle_clock_rate', 200.0, 'Hz (wall), most /clock messages per second while no '
+          'layer runs (every node on sim time handles each one; unthrottled, a free-running '
+          'clock floods them)', 1.0, 10000.0),
 ]
 
 
@@ -104,6 +113,10 @@ class CellSim(Node):
         self.processing_timeouts = 0
         self.temp_every = max(1, int(round(p['control_rate'] / p['temperature_rate'])))
         self.idle_report_every = max(1, int(round(p['control_rate'] / p['idle_report_rate'])))
+        self.idle_step_periods = max(1, int(round(p['idle_clock_step'] * p['control_rate'])))
+        self.idle_wall_period = 1.0 / p['idle_clock_rate']
+        self._idle_wall = 0.0
+        self._last_idle_report = None
 
         self.robot = RobotStreaming(driven=True)
         self.feeder = WireFeedDriver(driven=True)
@@ -124,6 +137,7 @@ class CellSim(Node):
         self._wall0 = time.monotonic()
         self._arc = False
         self._hold_ns = None            # do not pass this time before arc on (layer start)
+        self._post_layer = False        # the hold is the end-of-layer one (fine steps)
         self._clock_msg = None
         self._clock_wall = 0.0
 
@@ -173,6 +187,7 @@ class CellSim(Node):
             self._hold_ns = start if start > self.k * self.period_ns else None
         else:
             self._hold_ns = None
+        self._post_layer = False
 
     def _on_pause(self, request, response):
         self.paused = bool(request.data)
@@ -192,6 +207,9 @@ class CellSim(Node):
             if self.rtf > 0.0 and not self.power.arc_on:
                 if self.k * self.period_ns * 1e-9 > self.rtf * (time.monotonic() - self._wall0):
                     return
+            idle = not (self.power.arc_on or self.layer_in_progress)
+            if idle and time.monotonic() - self._idle_wall < self.idle_wall_period:
+                return
             if self._hold_ns is not None and not self.power.arc_on:
                 if self.k * self.period_ns >= self._hold_ns:
                     self._refresh_clock()
@@ -228,6 +246,8 @@ class CellSim(Node):
             self._simulate_period()
             self._boundary_done = False
             self._wait_since = None
+            if idle:
+                self._idle_wall = time.monotonic()
 
     def _begin_period(self) -> None:
         stamp = to_stamp(self.k * self.period_ns * 1e-9)
@@ -238,7 +258,7 @@ class CellSim(Node):
             self._scanned.clear()
             self.feeder.layer = self.robot.layer
         self._arc = arc
-        if arc or self.layer_in_progress or self.k % self.idle_report_every == 0:
+        if arc or self.layer_in_progress or self._idle_report_due():
             self.feeder.publish_boundary(stamp, arc, self.layer_period)
             self.power.publish_state(stamp)
         self._boundary_done = True
@@ -274,6 +294,7 @@ class CellSim(Node):
                         # Wait for the next plan: the dwell is counted from here.
                         self._hold_ns = self.period_ns * (
                             (self.k + 1) + -(-self.hold_after_ns // self.period_ns))
+                        self._post_layer = True
                 if j == self.substeps:
                     self._publish_clock(stamp)
                 self.robot.publish_state(stamp, force=j == self.substeps)
@@ -285,13 +306,32 @@ class CellSim(Node):
                 self._publish_temperature(stamp, robot.s, direction)
             self.layer_period += 1
         else:
+            n = self._idle_periods()
             self.feeder.feed_for_period(False)
-            self.plant.idle(self.period_ns * 1e-9)
-            stamp = to_stamp(t0 + self.period_ns * 1e-9)
+            self.plant.idle(n * self.period_ns * 1e-9)
+            stamp = to_stamp(t0 + n * self.period_ns * 1e-9)
             self._publish_clock(stamp)
-            if self.k % self.idle_report_every == 0:
+            if self._idle_report_due():
+                self._last_idle_report = self.k
                 self.robot.publish_state(stamp, force=True)
+            self.k += n
+            return
         self.k += 1
+
+    def _idle_periods(self) -> int:
+        """Control periods the next idle step spans: one right after a layer (the last
+        measurements and the flush of the processor still run on the control period),
+        else up to `idle_clock_step`, never past the held layer start."""
+        if self._post_layer or self.rtf > 0.0:
+            return 1
+        n = self.idle_step_periods
+        if self._hold_ns is not None:
+            n = min(n, max(1, (self._hold_ns - self.k * self.period_ns) // self.period_ns))
+        return n
+
+    def _idle_report_due(self) -> bool:
+        return (self._last_idle_report is None
+                or self.k - self._last_idle_report >= self.idle_report_every)
 
     # --- outputs ------------------------------------------------------------------------
     def _publish_clock(self, stamp) -> None:

@@ -2,9 +2,12 @@
 
 Enforces the hardware bounds and the setpoint quantisation of the feeder and publishes,
 at each control-period boundary, the feed actually applied during the period that ended.
+The first clipped setpoint of a layer, and the first ignored one when the feeder rejects
+commands, are reported on `diagnostics` (the applied feed is in every `wire_feed_state`).
 Stand-alone it runs on a 10 Hz timer; inside `cell_sim` the simulator calls it at the
 period boundaries.
 """
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
 from rclpy.node import Node
 from waam_common import qos
@@ -43,6 +46,10 @@ class WireFeedDriver(Node):
         self.layer = 0
         self.period_index = 0
         self._pub = self.create_publisher(WireFeedState, 'wire_feed_state', qos.CONTROL)
+        self._diag = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
+        self._reported = set()        # (kind, layer) already on diagnostics
+        self.clipped_periods = 0
+        self.ignored_commands = 0
         if not driven:
             self.create_subscription(ProcessCommand, 'process_command', self.on_command,
                                      qos.CONTROL)
@@ -51,6 +58,11 @@ class WireFeedDriver(Node):
 
     def on_command(self, msg: ProcessCommand) -> None:
         if self.reject:
+            self.ignored_commands += 1
+            self._report_once('ignored', msg.layer, 'wire feed command %.1f mm/s ignored '
+                              '(the feeder rejects commands): it keeps %.1f mm/s'
+                              % (msg.wire_feed_rate * 1e3,
+                                 apply_feed(self.commanded, self.params)[0] * 1e3))
             return
         self.commanded = msg.wire_feed_rate
         self.layer = msg.layer
@@ -60,6 +72,13 @@ class WireFeedDriver(Node):
         self.period_commanded = self.commanded
         if arc_on:
             self.applied, self.clipped = apply_feed(self.commanded, self.params)
+            if self.clipped:
+                self.clipped_periods += 1
+                p = self.params
+                self._report_once('clipped', self.layer, 'wire feed command %.1f mm/s clipped '
+                                  'to %.1f mm/s (feeder limits %.1f-%.1f mm/s)'
+                                  % (self.commanded * 1e3, self.applied * 1e3,
+                                     p.min_rate * 1e3, p.max_rate * 1e3))
         else:
             self.applied, self.clipped = 0.0, False
         return self.applied
@@ -75,6 +94,21 @@ class WireFeedDriver(Node):
         m.clipped = bool(self.clipped)
         m.arc_on = bool(arc_on)
         self._pub.publish(m)
+
+    def _report_once(self, kind: str, layer: int, text: str) -> None:
+        if (kind, layer) in self._reported:
+            return
+        self._reported.add((kind, layer))
+        self.get_logger().warn(text)
+        d = DiagnosticArray()
+        d.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN, name='wire_feed_driver',
+                              message=text, hardware_id='wire_feeder')
+        st.values = [KeyValue(key='layer', value=str(layer)),
+                     KeyValue(key='clipped_periods_total', value=str(self.clipped_periods)),
+                     KeyValue(key='ignored_commands_total', value=str(self.ignored_commands))]
+        d.status = [st]
+        self._diag.publish(d)
 
     def _on_arc(self, msg: ArcState) -> None:
         if msg.arc_on and not self.arc_on:

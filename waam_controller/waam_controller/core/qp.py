@@ -43,11 +43,21 @@ from scipy import sparse
 
 __all__ = [
     'ControllerConfig',
+    'NODE_PARAMS',
     'OK_STATUSES',
     'OneStepQP',
     'QPResult',
     'box_increment_bounds',
 ]
+
+#: geometry_controller parameter name -> ControllerConfig field.
+NODE_PARAMS = {
+    'regularisation': 'lam', 'weights': 'weights', 'max_increment': 'du_max',
+    'input_min': 'u_min', 'input_max': 'u_max', 'step_size': 'alpha',
+    'control_rate': 'control_rate', 'target': 'target', 'nominal_input': 'u_nominal',
+    'vpd_band': 'vpd_band', 'fallback': 'fallback',
+    'max_layer_height_target': 'dh_max_target', 'qp_max_iterations': 'max_iter',
+}
 
 #: Internal scale factor: SI (m, m/s) to the solver's mm, mm/s.
 MM = 1e3
@@ -146,6 +156,20 @@ class ControllerConfig:
             raise ValueError(
                 f'ControllerConfig: unknown parameter(s) {unknown}; allowed: {sorted(known)}')
         return cls(**dict(params))
+
+    @classmethod
+    def from_node_params(cls, params: Mapping[str, Any]) -> 'ControllerConfig':
+        """Build from geometry_controller parameters (names of its YAML, see NODE_PARAMS).
+
+        Keys that are not controller fields (strategy, loglog_path, ...) are ignored, so
+        the node's whole parameter dict can be passed; `vpd_band` [0, 0] means off.
+        """
+        kw = {field: params[name] for name, field in NODE_PARAMS.items() if name in params}
+        band = kw.get('vpd_band')
+        if band is not None:
+            band = [float(v) for v in band]
+            kw['vpd_band'] = tuple(band) if len(band) == 2 and band[1] > 0.0 else None
+        return cls(**kw)
 
     def to_dict(self) -> dict:
         """Plain dict of the fields (tuples become lists), for logging or YAML."""

@@ -1,0 +1,132 @@
+"""In-process closed-loop builds (core.closed_loop) and the `waam offline` tool."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from waam_controller.core.closed_loop import simulate_build
+from waam_controller.core.qp import ControllerConfig, NODE_PARAMS
+from waam_controller.offline import sweep_points
+from waam_model.core.io import load_model
+from waam_model.core.loglog import LogLogModel
+from waam_model.defaults import DEFAULT_LOGLOG, DEFAULT_RNN, resolve
+
+CFG = ControllerConfig()
+
+
+@pytest.fixture(scope='module')
+def models():
+    model, _ = load_model(resolve('', DEFAULT_RNN))
+    return model, LogLogModel.load(resolve('', DEFAULT_LOGLOG))
+
+
+def _check_commands(result, cfg=CFG):
+    """Every applied input within the box and the rate limit of its predecessor."""
+    u_min, u_max, du_max = (np.asarray(x) for x in (cfg.u_min, cfg.u_max, cfg.du_max))
+    for tr in result.layers:
+        assert np.all(tr.u >= u_min - 1e-12) and np.all(tr.u <= u_max + 1e-12)
+        prev = np.vstack([np.asarray(cfg.u_nominal)[None, :], tr.u[:-1]])
+        assert np.all(np.abs(tr.u - prev) <= du_max + 1e-12)
+
+
+def test_baseline_holds_the_nominal_input_and_the_wall_grows(models):
+    res = simulate_build('baseline', n_layers=3)
+    assert len(res.layers) == len(res.stats) == len(res.heights) == 3
+    for tr in res.layers:
+        assert np.allclose(tr.u, CFG.u_nominal)
+    mids = [float(np.median(h)) for h in res.heights]
+    assert mids[0] == pytest.approx(1.8e-3, rel=0.15)
+    assert mids[0] < mids[1] < mids[2]
+    assert all(np.isfinite(st.height_sd) and st.height_sd > 0 for st in res.stats)
+
+
+def test_rnn_moves_the_input_within_the_limits_and_predicts(models):
+    model, loglog = models
+    res = simulate_build('rnn', model=model, loglog=loglog, n_layers=3)
+    _check_commands(res)
+    moved = np.concatenate([np.abs(tr.u[:, 0] - CFG.u_nominal[0]) for tr in res.layers])
+    assert moved.max() > 1e-4  # the QP acts: it does not hold u*
+    for tr in res.layers:
+        assert np.all(np.isfinite(tr.predicted))
+        # the model predicts the laid layer height to well within a millimetre
+        assert np.nanmean(np.abs(tr.predicted[:, 0] - tr.y[:, 0])) < 5e-4
+    assert res.reasons.get('ok', 0) == sum(len(tr.u) for tr in res.layers)
+
+
+def test_parameters_change_the_result(models):
+    model, loglog = models
+    a = simulate_build('rnn', ControllerConfig(alpha=0.3), model=model, n_layers=2)
+    b = simulate_build('rnn', ControllerConfig(alpha=0.05), model=model, n_layers=2)
+    step_a = np.abs(np.diff(a.layers[1].u[:, 0])).max()
+    step_b = np.abs(np.diff(b.layers[1].u[:, 0])).max()
+    assert step_b < step_a
+
+
+def test_rnn_adaptive_fine_tunes_a_copy_between_layers(models):
+    model, loglog = models
+    before = [p.detach().clone() for p in model.parameters()]
+    res = simulate_build('rnn_adaptive', model=model, loglog=loglog, n_layers=3,
+                         finetune_options={'epochs': 20})
+    assert [x['layer'] for x in res.finetune] == [0, 1]
+    assert all(np.isfinite(x['err_old']) for x in res.finetune)
+    for p, q in zip(before, model.parameters()):
+        assert np.array_equal(p.numpy(), q.detach().numpy())
+    _check_commands(res)
+
+
+def test_strategies_that_need_a_model_refuse_to_run_without_one():
+    with pytest.raises(ValueError, match='needs a model'):
+        simulate_build('rnn', n_layers=1)
+
+
+def test_sweep_points_product_and_errors():
+    pts = sweep_points(['weights=1,0.3'], ["step_size=0.3;0.1", "regularisation=0.01,0.1;0.1,0.1"],
+                       NODE_PARAMS)
+    assert len(pts) == 4
+    assert all(p['weights'] == [1, 0.3] for p in pts)
+    assert {p['step_size'] for p in pts} == {0.3, 0.1}
+    cfg = ControllerConfig.from_node_params(pts[0])
+    assert cfg.weights == (1.0, 0.3)
+    with pytest.raises(ValueError, match="unknown parameter 'lambda'"):
+        sweep_points(['lambda=1'], [], NODE_PARAMS)
+    with pytest.raises(ValueError, match='NAME=VALUE'):
+        sweep_points(['weights'], [], NODE_PARAMS)
+
+
+def test_node_params_map_onto_the_config():
+    cfg = ControllerConfig.from_node_params({
+        'regularisation': [0.1, 0.01], 'step_size': 0.2, 'vpd_band': [0.0, 0.0],
+        'strategy': 'rnn', 'max_layer_height_target': 0.003})
+    assert cfg.lam == (0.1, 0.01) and cfg.alpha == 0.2 and cfg.vpd_band is None
+    assert cfg.dh_max_target == 0.003
+    assert ControllerConfig.from_node_params({'vpd_band': [7.0, 11.0]}).vpd_band == (7.0, 11.0)
+
+
+def _waam(*args):
+    return subprocess.run([sys.executable, '-m', 'waam_controller.cli', *args],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_offline_command_table_and_json(tmp_path):
+    out = tmp_path / 'offline.json'
+    r = _waam('offline', '--strategies', 'baseline,rnn', '--layers', '2',
+              '--sweep', 'step_size=0.3;0.1', '--json', str(out))
+    assert r.returncode == 0, r.stderr
+    assert 'height EX' in r.stdout and 'step_size=0.1' in r.stdout
+    doc = json.loads(out.read_text())
+    got = [(x['strategy'], x['parameters'].get('step_size')) for x in doc['results']]
+    assert got == [('baseline', 0.3), ('rnn', 0.3), ('rnn', 0.1)]
+    sds = [x['summary']['mean_height_sd'] for x in doc['results'] if x['strategy'] == 'rnn']
+    assert sds[0] != sds[1]
+
+
+def test_offline_command_rejects_bad_input():
+    r = _waam('offline', '--strategies', 'baseline,pid', '--layers', '1')
+    assert r.returncode == 2 and 'pid' in r.stderr
+    r = _waam('offline', '--set', 'step_size=2.0', '--layers', '1')
+    assert r.returncode == 2 and 'alpha' in r.stderr
+    r = _waam('offline', '--set', 'gain=2.0', '--layers', '1')
+    assert r.returncode == 2 and "unknown parameter 'gain'" in r.stderr

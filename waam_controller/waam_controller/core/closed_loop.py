@@ -1,0 +1,216 @@
+# Copyright 2025 The WAAM closed-loop control authors.
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Closed-loop builds in process: plant, model, strategy and fine-tuning, no ROS.
+
+The same per-tick law as the node graph (`geometry_controller` with `rnn_prediction`),
+with the plant of `waam_sim_hw` stepped directly, so a controller can be tuned and the
+strategies compared in seconds rather than minutes:
+
+- layer i: the prediction state is reset at arc on (x_0 = 0), the strategy is reset to
+  u*; every control period k the model advances with the input applied in period k-1
+  (x_k = f(x_{k-1}, u_{k-1}), ybar_{k+1}, J_k), the target is y*_{k+1} = [h^(i)*(s) -
+  h^(i-1)(s), w*] at the position the torch reaches at the end of the period, and the
+  strategy's command is applied for the period;
+- after the layer the previous-layer map h^(i-1) is the wall's height map (the graph
+  uses the scanner's measurement of it, which matches it away from the wall ends);
+- with 'rnn_adaptive' the model is fine-tuned on the layer just built (its inputs and its
+  laid dh(s), w(s) sampled at the period positions, the data the graph's layer record
+  holds) with the regularised loss and the hold-out rule of `waam_model.core.finetune`.
+
+Differences from the graph, by design: no scanner noise or dropouts, no feeder
+quantisation, no run-out; the layer statistics use the plant's maps (heights on its s
+grid) instead of the processed laser lines.  Results are for tuning and comparison;
+the graph's figures are the ones to report.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from .qp import ControllerConfig
+from .stats import build_summary, layer_statistics, LayerStatistics
+from .strategies import make_strategy, TickContext
+from .targets import LayerPlanner, PreviousLayer, target_position
+
+__all__ = ['ClosedLoopResult', 'LayerTrace', 'simulate_build']
+
+
+@dataclass
+class LayerTrace:
+    """One layer of a closed-loop build, SI units, one entry per control period."""
+
+    layer: int
+    direction: int
+    s: np.ndarray            # torch position at the end of each period, m
+    u: np.ndarray            # [T, 2] applied input, m/s
+    y: np.ndarray            # [T, 2] laid (dh, w) at s, m
+    predicted: np.ndarray    # [T, 2] model prediction for the applied input, m
+    target: np.ndarray       # [T, 2] y*, m
+    fallbacks: int = 0
+
+
+@dataclass
+class ClosedLoopResult:
+    """Outcome of :func:`simulate_build`."""
+
+    strategy: str
+    stats: List[LayerStatistics]
+    summary: Dict[str, float]
+    layers: List[LayerTrace]
+    s_grid: np.ndarray                    # plant grid, m
+    heights: List[np.ndarray]             # wall height h(s) after every layer, m
+    finetune: List[dict] = field(default_factory=list)
+    reasons: Dict[str, int] = field(default_factory=dict)
+
+
+def _model_predictor(model):
+    from waam_model.core.fastpath import OnlinePredictor
+    return OnlinePredictor.from_model(model)
+
+
+def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, model=None,
+                   loglog=None, n_layers: int = 25, seed: int = 0, dwell: float = 45.0,
+                   planner: Optional[LayerPlanner] = None, plant=None,
+                   finetune_options: Optional[dict] = None,
+                   edge_exclusion: float = 0.005) -> ClosedLoopResult:
+    """Build `n_layers` of a thin wall in process with one strategy.
+
+    Args:
+        strategy: 'baseline', 'loglog', 'rnn' or 'rnn_adaptive'.
+        config: controller parameters (defaults: the paper's).
+        model: the process model (a `waam_model` ProcessModel) for 'rnn' and
+            'rnn_adaptive'; 'rnn_adaptive' fine-tunes copies of it, never it.
+        loglog: the static model for 'loglog' (and the 'loglog' fallback).
+        planner: the layer planner (default: a wall of the plant's length, w* of the
+            config, 50 mm high in 1.8 mm layers).
+        plant: a plant following the `waam_sim_hw` protocol (default ThinWallPlant);
+            it is reset with `seed`.
+        finetune_options: keyword arguments of `waam_model.core.finetune.finetune`
+            (default: those of the model_adapter node).
+    """
+    from waam_sim_hw.core.build import run_open_loop_build
+    from waam_sim_hw.core.plant import ThinWallPlant
+    from waam_sim_hw.core.robot import RobotParams, SimRobot
+
+    cfg = config if config is not None else ControllerConfig()
+    plant = plant if plant is not None else ThinWallPlant.from_preset(None)
+    length = float(plant.length)
+    if planner is None:
+        planner = LayerPlanner(length=length, width=cfg.target[1])
+    w_star = planner.width
+    needs_model = strategy in ('rnn', 'rnn_adaptive')
+    if needs_model and model is None:
+        raise ValueError('strategy %r needs a model' % strategy)
+    ft_opts = {'lam': 0.01, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0}
+    ft_opts.update(finetune_options or {})
+    u_nom = np.array(cfg.u_nominal, dtype=float)
+    period = cfg.period
+    grid = np.linspace(0.0, length, int(round(length / 0.0005)) + 1)
+    strat = make_strategy(strategy, cfg, loglog=loglog)
+    predictor = _model_predictor(model) if needs_model else None
+    current_model = model
+    st = {'u_prev': u_nom, 'rows': [], 'layer': None, 'fallbacks': 0}
+    traces: List[LayerTrace] = []
+    heights: List[np.ndarray] = []
+    tune_log: List[dict] = []
+    reasons: Dict[str, int] = {}
+
+    def close_layer():
+        """Trace of the layer just built, from the plant's maps of it."""
+        if st['layer'] is None:
+            return
+        layer, direction = st['layer']
+        rows = st['rows']
+        s_grid, _ = plant.height_map()
+        dh_map = plant.layer_height_maps()[layer]
+        w_map = plant.layer_width_maps()[layer]
+        s = np.array([r[0] for r in rows])
+        y = np.stack([np.interp(s, s_grid, dh_map), np.interp(s, s_grid, w_map)], axis=1)
+        traces.append(LayerTrace(layer, direction, s, np.array([r[1] for r in rows]), y,
+                                 np.array([r[2] for r in rows]),
+                                 np.array([r[3] for r in rows]), st['fallbacks']))
+        heights.append(plant.height_map()[1].copy())
+
+    def adapt(trace: LayerTrace):
+        nonlocal current_model, predictor
+        from waam_model.core.dataset import Sequence
+        from waam_model.core.finetune import finetune
+        seq = Sequence('closed-loop', trace.layer, trace.direction, trace.s, trace.u, trace.y)
+        res = finetune(current_model, [seq], **ft_opts)
+        tune_log.append({'layer': trace.layer, 'accepted': bool(res.accepted),
+                         'err_old': float(res.err_old), 'err_new': float(res.err_new),
+                         'seconds': float(res.seconds), 'reason': res.reason})
+        if res.accepted:
+            current_model = res.model_new
+            predictor = _model_predictor(current_model)
+
+    def input_fn(layer, k, s_now):
+        if k == 0:
+            close_layer()
+            if traces and strategy == 'rnn_adaptive':
+                adapt(traces[-1])
+            direction = 1 if layer % 2 == 0 else -1
+            st['layer'] = (layer, direction)
+            st['rows'], st['fallbacks'] = [], 0
+            s_map, h_map = plant.height_map()
+            st['prev'] = PreviousLayer(s_map, h_map, substrate=layer == 0)
+            st['h_target'] = planner.target_height(layer, grid)
+            st['u_prev'] = np.array(strat.reset_layer(u_nom), dtype=float)
+            if predictor is not None:
+                predictor.reset()
+        layer_, direction = st['layer']
+        u_prev = st['u_prev']
+        prediction = None
+        if predictor is not None:
+            prediction = predictor.predict(u_prev) if k == 0 else predictor.step(u_prev)
+        s_t = target_position(s_now, float(u_prev[0]), period, direction, length)
+        dh = min(max(float(np.interp(s_t, grid, st['h_target'])) - float(st['prev'].at(s_t)),
+                     0.0), cfg.dh_max_target)
+        start = 0.0 if direction > 0 else length
+        out = strat.step(TickContext(u_prev=u_prev, y_target=np.array([dh, w_star]),
+                                     prediction=prediction, now=k * period,
+                                     path_fraction=abs(s_t - start) / length))
+        reasons[out.reason.value] = reasons.get(out.reason.value, 0) + 1
+        if out.reason.value != 'ok':
+            st['fallbacks'] += 1
+        u = np.array(out.u, dtype=float)
+        s_end = min(max(s_now + direction * float(u[0]) * period, 0.0), length)
+        st['rows'].append((s_end, u, np.asarray(out.predicted_y, dtype=float),
+                           np.asarray(out.y_target, dtype=float)))
+        st['u_prev'] = u
+        return float(u[0]), float(u[1])
+
+    run_open_loop_build(plant, SimRobot(RobotParams(length=length)), n_layers=n_layers, control_period=period,
+                        dwell=dwell, seed=seed, input_fn=input_fn)
+    close_layer()
+    s_grid = plant.height_map()[0]
+    stats = []
+    for tr, h in zip(traces, heights):
+        w_map = plant.layer_width_maps()[tr.layer]
+        laid = w_map > 0
+        stats.append(layer_statistics(
+            tr.layer, tr.direction, length, s_grid[laid], h[laid], w_map[laid],
+            tr.y[:, 0], tr.predicted[:, 0], tr.predicted[:, 1], (), tr.fallbacks,
+            edge_exclusion, period_width=tr.y[:, 1]))
+    return ClosedLoopResult(strategy, stats, build_summary(stats), traces, s_grid, heights,
+                            tune_log, reasons)
+
+
+def summary_mm(result: ClosedLoopResult) -> Dict[str, float]:
+    """The layer-averaged SDs in mm (for tables)."""
+    return {k: (v * 1e3 if isinstance(v, float) and math.isfinite(v) else v)
+            for k, v in result.summary.items()}

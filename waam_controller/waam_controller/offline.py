@@ -1,0 +1,166 @@
+"""`waam offline`: closed-loop builds in process, to tune the controller and compare strategies.
+
+Runs `core.closed_loop.simulate_build` (plant, model, strategy, fine-tuning; no ROS) for each
+strategy and each point of an optional parameter sweep, and prints the layer-averaged SD
+table. Parameter names are those of geometry_controller.yaml, so a setting found here goes
+into that file unchanged:
+
+    waam offline --strategies baseline,rnn --set weights=1,0.3 \\
+        --sweep regularisation='0.01,0.1;0.1,0.01'
+
+A 25-layer build takes 1-3 s (rnn_adaptive: 15-30 s, it fine-tunes after every layer).
+The graph (`waam experiment`) remains the reference: it adds the scanner, the feeder's
+quantisation and the timing of the real node graph.
+"""
+import argparse
+import itertools
+import json
+import sys
+import time
+
+from waam_common.tables import format_table
+
+MM = 1e3
+
+
+def _value(text: str):
+    """'1,0.3' -> [1.0, 0.3]; '0.3' -> 0.3; 'hold' -> 'hold'; '12' -> 12."""
+    parts = [t.strip() for t in text.split(',')]
+    out = []
+    for t in parts:
+        try:
+            out.append(int(t) if t.lstrip('-').isdigit() else float(t))
+        except ValueError:
+            out.append(t)
+    return out if len(out) > 1 else out[0]
+
+
+def _assignments(items, what: str, allowed) -> list:
+    pairs = []
+    for item in items or ():
+        name, sep, value = item.partition('=')
+        name = name.strip()
+        if not sep or not value.strip():
+            raise ValueError('%s %r: expected NAME=VALUE' % (what, item))
+        if name not in allowed:
+            raise ValueError('%s %r: unknown parameter %r; allowed: %s'
+                             % (what, item, name, ', '.join(sorted(allowed))))
+        pairs.append((name, value))
+    return pairs
+
+
+def sweep_points(sets, sweeps, allowed) -> list:
+    """The parameter dicts to run: --set values, times the product of the --sweep lists."""
+    base = {n: _value(v) for n, v in _assignments(sets, '--set', allowed)}
+    axes = [(n, [_value(x) for x in v.split(';') if x.strip()])
+            for n, v in _assignments(sweeps, '--sweep', allowed)]
+    points = []
+    for combo in itertools.product(*[vals for _, vals in axes]):
+        p = dict(base)
+        p.update({n: v for (n, _), v in zip(axes, combo)})
+        points.append(p)
+    return points
+
+
+def _load_params(path: str) -> dict:
+    import yaml
+    from waam_controller.graph import config_path
+    with open(path or config_path('waam_controller:geometry_controller.yaml')) as f:
+        doc = yaml.safe_load(f)
+    node = next(iter(doc))
+    return dict(doc[node]['ros__parameters'])
+
+
+def cmd_offline(args) -> int:
+    import torch
+    from waam_controller.core.closed_loop import simulate_build
+    from waam_controller.core.qp import ControllerConfig, NODE_PARAMS
+    from waam_model.core.io import load_model, ModelFileError
+    from waam_model.core.loglog import LogLogModel
+    from waam_model.defaults import DEFAULT_LOGLOG, DEFAULT_RNN, resolve
+
+    torch.set_num_threads(args.threads)
+    strategies = [s.strip() for s in args.strategies.split(',') if s.strip()]
+    allowed_strategies = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+    bad = [s for s in strategies if s not in allowed_strategies]
+    if bad or not strategies:
+        print('waam offline: unknown strategies %s; allowed: %s'
+              % (bad, ', '.join(allowed_strategies)), file=sys.stderr)
+        return 2
+    try:
+        points = sweep_points(args.set, args.sweep, NODE_PARAMS)
+        base = _load_params(args.params)
+        configs = []
+        for point in points:
+            merged = dict(base)
+            merged.update(point)
+            configs.append((point, ControllerConfig.from_node_params(merged).validate()))
+    except (ValueError, OSError, KeyError, TypeError) as err:
+        print('waam offline: %s' % err, file=sys.stderr)
+        return 2
+    model = loglog = None
+    try:
+        if any(s.startswith('rnn') for s in strategies):
+            model, _ = load_model(resolve(args.model, DEFAULT_RNN))
+        loglog = LogLogModel.load(resolve(args.loglog, DEFAULT_LOGLOG))
+    except (ModelFileError, OSError, ValueError) as err:
+        print('waam offline: %s' % err, file=sys.stderr)
+        return 2
+    rows, results = [], []
+    for point, cfg in configs:
+        label = ' '.join('%s=%s' % (k, v) for k, v in point.items()) or 'yaml'
+        for strategy in strategies:
+            if strategy == 'baseline' and point and results and any(
+                    r['strategy'] == 'baseline' for r in results):
+                continue  # the baseline does not depend on the controller parameters
+            t0 = time.perf_counter()
+            res = simulate_build(strategy, cfg, model=model, loglog=loglog,
+                                 n_layers=args.layers, seed=args.seed, dwell=args.dwell)
+            wall = time.perf_counter() - t0
+            m = res.summary
+            accepted = sum(1 for x in res.finetune if x['accepted'])
+            fallbacks = sum(v for k, v in res.reasons.items() if k != 'ok')
+            results.append({'parameters': point, 'strategy': strategy,
+                            'summary': m, 'fallbacks': fallbacks,
+                            'finetune_accepted': accepted,
+                            'finetune_runs': len(res.finetune), 'wall_s': wall})
+            rows.append([label if strategy != 'baseline' else '-', strategy,
+                         '%.3f' % (MM * m['mean_height_sd']),
+                         '%.3f' % (MM * m['mean_width_sd']),
+                         '%.3f' % (MM * m['mean_height_sd_ex']),
+                         '%.3f' % (MM * m['mean_width_sd_ex']), str(fallbacks),
+                         '%d/%d' % (accepted, len(res.finetune)) if res.finetune else '-',
+                         '%.1f' % wall])
+            if args.progress:
+                print('  %s %s done in %.1f s' % (label, strategy, wall), file=sys.stderr)
+    print('layer-averaged SD over %d layers, seed %d, in process [mm]' % (args.layers, args.seed))
+    print(format_table(['parameters', 'strategy', 'height', 'width', 'height EX', 'width EX',
+                        'fallbacks', 'fine-tuned', 'wall s'], rows))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump({'layers': args.layers, 'seed': args.seed, 'dwell': args.dwell,
+                       'results': results}, f, indent=1)
+    return 0
+
+
+def add_offline_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser('offline', help='closed-loop builds in process (no ROS): tune and '
+                       'compare strategies in seconds',
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--strategies', default='baseline,loglog,rnn,rnn_adaptive')
+    p.add_argument('--layers', type=int, default=25)
+    p.add_argument('--seed', type=int, default=0, help='plant seed')
+    p.add_argument('--dwell', type=float, default=45.0, help='s, inter-layer wait')
+    p.add_argument('--model', default='', help='model file ("": the shipped size-16 RNN)')
+    p.add_argument('--loglog', default='', help='log-log file ("": the shipped one)')
+    p.add_argument('--params', default='', metavar='YAML',
+                   help='geometry_controller parameter file ("": the installed one)')
+    p.add_argument('--set', action='append', metavar='NAME=VALUE',
+                   help='override a geometry_controller parameter (lists comma-separated)')
+    p.add_argument('--sweep', action='append', metavar="NAME='V1;V2'",
+                   help='run every value (";"-separated); several --sweep: all combinations')
+    p.add_argument('--threads', type=int, default=1, help='torch threads (fine-tuning)')
+    p.add_argument('--json', default=None, metavar='PATH', help='write the figures as JSON')
+    p.add_argument('--progress', action='store_true', help='report each build on stderr')
+    p.set_defaults(func=cmd_offline)
+    return p
