@@ -19,7 +19,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, 'helpers'))
 sys.path.insert(0, HERE)
 from procs import ros_env  # noqa: E402
-from test_graph_build import check_commands, DU_MAX, read_bag, run_build, U_MAX, U_MIN  # noqa: E402,E501
+from test_graph_build import check_commands, read_bag, run_build  # noqa: E402
 
 from conftest import next_domain_id  # noqa: E402
 from waam_controller.graph import default_graph, Graph  # noqa: E402
@@ -142,14 +142,15 @@ def test_scanner_fault_mid_layer(tmp_path, fault):
     assert result['layers'][0]['fallback_count'] == 0
 
 
-def _rate_limited_to_applied(topics):
-    """Each command within the bounds and within du_max of the input applied in the
-    period before (control_step.input_previous: the torch speed commanded and the feed the
-    feeder applied), which is what the hardware sees change."""
-    for _, st in topics['/control_step']:
-        u, prev = np.array(st.input), np.array(st.input_previous)
-        assert np.all(u >= U_MIN - 1e-12) and np.all(u <= U_MAX + 1e-12)
-        assert np.all(np.abs(u - prev) <= DU_MAX + 1e-12), (st.period, u, prev)
+def _uses_applied_feed(topics):
+    """The controller's u_{k-1} (control_step.input_previous) holds the feed the feeder
+    applied in the period before, not the one it asked for."""
+    applied = {(m.layer, m.period): m.applied for _, m in topics['/wire_feed_state']
+               if m.arc_on}
+    steps = [m for _, m in topics['/control_step'] if m.period > 0]
+    assert steps
+    for st in steps:
+        assert st.input_previous[1] == pytest.approx(applied[(st.layer, st.period)], abs=1e-9)
 
 
 def test_feeder_clipping_commands(tmp_path):
@@ -161,10 +162,8 @@ def test_feeder_clipping_commands(tmp_path):
     feeds = [m for _, m in topics['/wire_feed_state'] if m.arc_on and m.period > 0]
     assert feeds and all(m.applied <= 0.05 + 1e-9 for m in feeds)
     assert any(m.clipped for m in feeds)
-    _rate_limited_to_applied(topics)
-    # the controller follows what the feeder applies: it commands within reach of it
-    steps = [m for _, m in topics['/control_step'] if m.period > 5]
-    assert all(m.input[1] <= 0.05 + DU_MAX[1] + 1e-9 for m in steps)
+    check_commands(topics, 'rnn')
+    _uses_applied_feed(topics)
     assert any('clipped to 50.0 mm/s' in d for d in diagnostics(topics))
 
 
@@ -175,7 +174,8 @@ def test_feeder_rejecting_commands(tmp_path):
     topics = read_bag(result['bag'])
     feeds = [m.applied for _, m in topics['/wire_feed_state'] if m.arc_on and m.period > 0]
     assert feeds and np.ptp(feeds) == 0.0       # it holds one feed whatever is commanded
-    _rate_limited_to_applied(topics)
+    check_commands(topics, 'rnn')
+    _uses_applied_feed(topics)
     assert any('ignored (the feeder rejects commands)' in d for d in diagnostics(topics))
 
 
