@@ -27,7 +27,7 @@ from waam_interfaces.msg import ModelPrediction  # noqa: E402
 N = 12
 
 
-def _write_bag(path, with_unknown=False):
+def _write_bag(path, with_unknown=False, storage=None):
     store = waam_typestore()
     if with_unknown:
         store.register(get_types_from_msg('float64 x\n', 'other_msgs/msg/Thing'))
@@ -36,7 +36,8 @@ def _write_bag(path, with_unknown=False):
 
     def hdr(t):
         return Header(stamp=Time(sec=int(t), nanosec=int(round((t % 1) * 1e9))), frame_id='')
-    with Writer(path, version=Writer.VERSION_LATEST) as w:
+    extra = {} if storage is None else {'storage_plugin': storage}
+    with Writer(path, version=Writer.VERSION_LATEST, **extra) as w:
         feed = w.add_connection('/wire_feed_state', 'waam_interfaces/msg/WireFeedState',
                                 typestore=store)
         cmd = w.add_connection('/process_command', 'waam_interfaces/msg/ProcessCommand',
@@ -117,5 +118,14 @@ def test_broken_bags_are_refused(tmp_path):
     db = [f for f in os.listdir(bag) if f.endswith('.db3')][0]
     with open(os.path.join(bag, db), 'r+b') as f:
         f.truncate(1000)
+    with pytest.raises(BagError, match='cannot open bag'):
+        plan_replay(bag)
+    # an mcap cut short (a recorder killed before it wrote the summary and footer)
+    from rosbags.rosbag2 import StoragePlugin
+    bag = str(tmp_path / 'trunc-mcap')
+    _write_bag(bag, storage=StoragePlugin.MCAP)
+    mcap = os.path.join(bag, [f for f in os.listdir(bag) if f.endswith('.mcap')][0])
+    with open(mcap, 'r+b') as f:
+        f.truncate(os.path.getsize(mcap) // 2)
     with pytest.raises(BagError, match='cannot open bag'):
         plan_replay(bag)
