@@ -244,12 +244,8 @@ def _word(ok) -> str:
 
 def _yaml_params(ref: str) -> dict:
     """ros__parameters of the installed YAML file 'pkg:file.yaml' (first node in it)."""
-    import yaml
-    from waam_controller.graph import config_path
-    with open(config_path(ref)) as f:
-        doc = yaml.safe_load(f)
-    node = next(iter(doc))
-    return dict(doc[node]['ros__parameters'])
+    from waam_controller.graph import config_path, read_node_params
+    return read_node_params(config_path(ref))
 
 
 def controller_config():

@@ -63,6 +63,14 @@ def config_path(ref: str, override_dir: Optional[str] = None) -> str:
     return os.path.join(get_package_share_directory(package), 'config', name)
 
 
+def read_node_params(path: str) -> Dict[str, object]:
+    """The ros__parameters of the (first) node in a parameter file."""
+    import yaml
+    with open(path) as f:
+        doc = yaml.safe_load(f)
+    return dict(doc[next(iter(doc))]['ros__parameters'])
+
+
 def write_overrides(path: str, node: str, values: Dict[str, object]) -> str:
     """Write a one-node parameter file (a later --params-file wins over the defaults)."""
     import yaml

@@ -62,19 +62,11 @@ def sweep_points(sets, sweeps, allowed) -> list:
     return points
 
 
-def _load_params(path: str) -> dict:
-    import yaml
-    from waam_controller.graph import config_path
-    with open(path or config_path('waam_controller:geometry_controller.yaml')) as f:
-        doc = yaml.safe_load(f)
-    node = next(iter(doc))
-    return dict(doc[node]['ros__parameters'])
-
-
 def cmd_offline(args) -> int:
     import torch
     from waam_controller.core.closed_loop import simulate_build
     from waam_controller.core.qp import ControllerConfig, NODE_PARAMS
+    from waam_controller.graph import config_path, read_node_params
     from waam_model.core.io import load_model, ModelFileError
     from waam_model.core.loglog import LogLogModel
     from waam_model.defaults import DEFAULT_LOGLOG, DEFAULT_RNN, resolve
@@ -89,7 +81,8 @@ def cmd_offline(args) -> int:
         return 2
     try:
         points = sweep_points(args.set, args.sweep, NODE_PARAMS)
-        base = _load_params(args.params)
+        base = read_node_params(
+            args.params or config_path('waam_controller:geometry_controller.yaml'))
         configs = []
         for point in points:
             merged = dict(base)

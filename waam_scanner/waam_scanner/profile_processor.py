@@ -98,8 +98,8 @@ class ProfileProcessor(Node):
         t_ns = to_ns(msg.header.stamp)
         if msg.layer != self.layer:
             self._last_ns, self._warned = None, set()
-        last, self._last_ns = self._last_ns, t_ns if self._last_ns is None else max(
-            t_ns, self._last_ns)
+        last = self._last_ns
+        self._last_ns = t_ns if last is None else max(t_ns, last)
         if last is None:
             return True
         if t_ns <= last:

@@ -36,7 +36,6 @@ the graph's figures are the ones to report.
 """
 
 from dataclasses import dataclass, field
-import math
 from typing import Dict, List, Optional
 
 import numpy as np
@@ -44,7 +43,7 @@ import numpy as np
 from .qp import ControllerConfig
 from .stats import build_summary, layer_statistics, LayerStatistics
 from .strategies import make_strategy, TickContext
-from .targets import LayerPlanner, PreviousLayer, target_position
+from .targets import layer_target, LayerPlanner, PreviousLayer, target_position
 
 __all__ = ['ClosedLoopResult', 'LayerTrace', 'simulate_build']
 
@@ -119,7 +118,6 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     ft_opts.update(finetune_options or {})
     u_nom = np.array(cfg.u_nominal, dtype=float)
     period = cfg.period
-    grid = np.linspace(0.0, length, int(round(length / 0.0005)) + 1)
     strat = make_strategy(strategy, cfg, loglog=loglog)
     predictor = _model_predictor(model) if needs_model else None
     current_model = model
@@ -168,7 +166,6 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             st['rows'], st['fallbacks'] = [], 0
             s_map, h_map = plant.height_map()
             st['prev'] = PreviousLayer(s_map, h_map, substrate=layer == 0)
-            st['h_target'] = planner.target_height(layer, grid)
             st['u_prev'] = np.array(strat.reset_layer(u_nom), dtype=float)
             if predictor is not None:
                 predictor.reset()
@@ -178,10 +175,9 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         if predictor is not None:
             prediction = predictor.predict(u_prev) if k == 0 else predictor.step(u_prev)
         s_t = target_position(s_now, float(u_prev[0]), period, direction, length)
-        dh = min(max(float(np.interp(s_t, grid, st['h_target'])) - float(st['prev'].at(s_t)),
-                     0.0), cfg.dh_max_target)
+        y_target = layer_target(planner, layer_, st['prev'], s_t, cfg.dh_max_target, w_star)
         start = 0.0 if direction > 0 else length
-        out = strat.step(TickContext(u_prev=u_prev, y_target=np.array([dh, w_star]),
+        out = strat.step(TickContext(u_prev=u_prev, y_target=y_target,
                                      prediction=prediction, now=k * period,
                                      path_fraction=abs(s_t - start) / length))
         reasons[out.reason.value] = reasons.get(out.reason.value, 0) + 1
@@ -199,8 +195,9 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     close_layer()
     s_grid = plant.height_map()[0]
     stats = []
+    w_maps = plant.layer_width_maps()
     for tr, h in zip(traces, heights):
-        w_map = plant.layer_width_maps()[tr.layer]
+        w_map = w_maps[tr.layer]
         laid = w_map > 0
         stats.append(layer_statistics(
             tr.layer, tr.direction, length, s_grid[laid], h[laid], w_map[laid],
@@ -209,8 +206,3 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     return ClosedLoopResult(strategy, stats, build_summary(stats), traces, s_grid, heights,
                             tune_log, reasons)
 
-
-def summary_mm(result: ClosedLoopResult) -> Dict[str, float]:
-    """The layer-averaged SDs in mm (for tables)."""
-    return {k: (v * 1e3 if isinstance(v, float) and math.isfinite(v) else v)
-            for k, v in result.summary.items()}
