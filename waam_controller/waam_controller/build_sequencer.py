@@ -25,6 +25,7 @@ from std_srvs.srv import SetBool
 from waam_common import qos
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param
+from waam_common.take import drain
 from waam_interfaces.action import BuildPart
 from waam_interfaces.msg import (ArcState, BeadGeometry, ControlStep, LayerPlan, LayerRecord,
                                  LayerStats, ModelInfo, TorchState, WireFeedState)
@@ -71,7 +72,8 @@ class BuildSequencer(Node):
         self._recording = False
         self._plan_pub = self.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
         self._record_pub = self.create_publisher(LayerRecord, 'layer_record', qos.RECORD)
-        self.create_subscription(TorchState, 'torch_state', self._on_torch, qos.STATE)
+        self._torch_sub = self.create_subscription(TorchState, 'torch_state', self._on_torch,
+                                                   qos.STATE)
         self.create_subscription(ArcState, 'arc_state', self._on_arc, qos.LATCHED)
         self.create_subscription(BeadGeometry, 'bead_geometry', self._on_geometry, qos.CONTROL)
         self.create_subscription(ControlStep, 'control_step', self._on_step, qos.CONTROL)
@@ -89,6 +91,11 @@ class BuildSequencer(Node):
 
     # --- data ---------------------------------------------------------------------------
     def _on_torch(self, msg):
+        self._torch_state(msg)
+        for queued in drain(self._torch_sub, 100):  # a burst: one executor round for all
+            self._torch_state(queued)
+
+    def _torch_state(self, msg):
         self.torch = msg
         if msg.at_path_end and not msg.moving and self._end_stamp is None and \
                 msg.layer == getattr(self, '_layer', None) and self._recording:

@@ -20,6 +20,7 @@ from waam_common import qos
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
 from waam_common.stamps import to_ns, to_stamp
+from waam_common.take import drain
 from waam_interfaces.msg import (ControlStep, LayerPlan, ModelPrediction, ProcessCommand,
                                  TorchState, WireFeedState)
 from waam_model.core.loglog import LogLogModel
@@ -102,7 +103,8 @@ class GeometryController(Node):
         self._step_pub = self.create_publisher(ControlStep, 'control_step', qos.CONTROL)
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
         self.create_subscription(LayerPlan, 'layer_plan', self.on_plan, qos.LATCHED)
-        self.create_subscription(TorchState, 'torch_state', self._on_torch, qos.STATE)
+        self._torch_sub = self.create_subscription(TorchState, 'torch_state', self._on_torch,
+                                                   qos.STATE)
         self.create_subscription(WireFeedState, 'wire_feed_state', self.on_boundary,
                                  qos.CONTROL)
         self.create_subscription(ModelPrediction, 'prediction', self.on_prediction,
@@ -149,6 +151,9 @@ class GeometryController(Node):
             self.on_boundary(self._early)
 
     def _on_torch(self, msg: TorchState) -> None:
+        # the newest of a burst is the one that counts: take the queued ones in this round
+        for queued in drain(self._torch_sub, 100):
+            msg = queued
         self.torch = msg
 
     def on_boundary(self, msg: WireFeedState) -> None:

@@ -184,9 +184,27 @@ def _add_common(p: argparse.ArgumentParser, epochs_help: str) -> None:
     p.add_argument('--json', type=Path, metavar='PATH',
                    help='also write the figures as JSON (SI units) to PATH')
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
+    p.add_argument('--narx-training', choices=('series-parallel', 'simulation'),
+                   default='series-parallel',
+                   help='how an NN-NARX is trained: series-parallel (teacher forcing: the '
+                        'measured past outputs fill the regressor; the paper\'s "standard '
+                        'backpropagation", and fast) or simulation (its own predictions fed '
+                        'back, backpropagation through time; about 40x slower on a CPU). '
+                        'Validation, model selection and the errors are in free run either '
+                        'way (default: %(default)s)')
     p.add_argument('--threads', type=_positive_int, default=1,
                    help='torch CPU threads (default: %(default)s; models this small train '
                         'several times faster on one thread than on two: see BENCHMARKS.md)')
+
+
+def _teacher_forcing(args: argparse.Namespace, model) -> bool:
+    """True when ``model`` is an NN-NARX to train series-parallel (``--narx-training``)."""
+    return model.structure == 'narx' and args.narx_training == 'series-parallel'
+
+
+def _training_mode(args: argparse.Namespace, model) -> str:
+    """'bptt' (recurrent, or an NN-NARX in simulation), or 'series-parallel'."""
+    return 'series-parallel' if _teacher_forcing(args, model) else 'bptt'
 
 
 def _guarded(name: str, job: Callable[[argparse.Namespace], int],
@@ -271,12 +289,14 @@ def _train_job(args: argparse.Namespace) -> int:
     ll = _fit_loglog(tr)
     model = make_model(args.structure, args.size, norm, seed=args.seed)
     res = train(model, tr, va, epochs=args.epochs, lr=args.lr, seed=args.seed,
+                teacher_forcing=_teacher_forcing(args, model),
                 progress=not args.no_progress, device=args.device)
     met = evaluate(model, va)
     fp = ds.fingerprint()
     name = f'{args.structure}{args.size}'
     metrics = {k: met[k] for k in METRIC_KEYS}
-    metrics.update({'epochs': args.epochs, 'seconds': res.seconds})
+    metrics.update({'epochs': args.epochs, 'seconds': res.seconds,
+                    'training': _training_mode(args, model)})
     pt = save_model(model, args.out / name, metadata={
         'version': 1, 'data_fingerprint': fp, 'metrics': metrics, 'created': _now()})
     ll_path = args.out / 'loglog.json'
@@ -433,11 +453,13 @@ def _ablation_job(args: argparse.Namespace) -> int:
         print(f'[{i + 1}/{len(grid)}] {s}{n}', file=sys.stderr, flush=True)
         model = make_model(s, n, norm, seed=args.seed)
         res = train(model, tr, va, epochs=args.epochs, lr=args.lr, seed=args.seed,
+                    teacher_forcing=_teacher_forcing(args, model),
                     progress=not args.no_progress, device=args.device)
         device = res.device
         met = evaluate(model, va)
         metrics = {k: met[k] for k in METRIC_KEYS}
-        metrics.update({'epochs': args.epochs, 'seconds': res.seconds})
+        metrics.update({'epochs': args.epochs, 'seconds': res.seconds,
+                    'training': _training_mode(args, model)})
         pt = save_model(model, models_dir / f'{s}{n}', metadata={
             'version': 1, 'data_fingerprint': fp, 'metrics': metrics, 'created': _now()})
         t = time_per_step(model, n_steps=args.timing_steps, seed=args.seed)
@@ -452,6 +474,7 @@ def _ablation_job(args: argparse.Namespace) -> int:
         'job': 'ablation', 'created': _now(), 'inputs': list(args.inputs),
         'structures': list(args.structures), 'sizes': list(args.sizes),
         'epochs': args.epochs, 'lr': args.lr, 'seed': args.seed, 'device': device,
+        'narx_training': args.narx_training,
         'split': _split_info(args, ds), 'data_fingerprint': fp,
         'error_size': closest_size(args.sizes),
         'timing': {'device': 'cpu', 'steps': args.timing_steps,
@@ -462,7 +485,8 @@ def _ablation_job(args: argparse.Namespace) -> int:
     tables = ablation_tables(report)
     md = [f'# Model ablation ({report["created"]})', '',
           _data_line(ds, tr, va, args.split_by) + '.',
-          f'Training: {args.epochs} epochs, Adam lr {args.lr}, seed {args.seed}, on {device}. '
+          f'Training: {args.epochs} epochs, Adam lr {args.lr}, seed {args.seed}, on {device}; '
+          f'NN-NARX trained {args.narx_training}, every model validated in free run. '
           f'Data fingerprint `{fp[:16]}`.', '']
     for title, table in tables:
         md += [f'## {title}', '', table, '']

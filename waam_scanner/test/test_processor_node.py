@@ -98,3 +98,29 @@ def test_unreadable_lines_give_invalid_geometry(rig, kind):
         return
     assert not g.valid and g.reason
     assert all(math.isnan(v) for v in (g.layer_height, g.width, g.total_height))
+
+
+def test_a_burst_of_lines_is_worked_off_in_order_with_none_lost(ros):
+    """Lines queued before the node spins (the simulator publishes a period's 25 lines at
+    once) are taken in bursts by one callback (`burst_limit`): every line is counted once,
+    in order, and each period gives one geometry of all its lines."""
+    from waam_common.take import take_queued
+    node = ros.make(ProfileProcessor, {'use_sim_time': False, 'flush_delay': 0.05,
+                                       'reliable_input': True})
+    fake = ros.fake()
+    got = []
+    fake.create_subscription(BeadGeometry, 'bead_geometry', got.append, qos.CONTROL)
+    pub = fake.create_publisher(LineProfile, 'line_profile', qos.RELIABLE_SENSOR)
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    rounds = []
+    on_lines = node._sub.callback
+    node._sub.callback = lambda msg: (rounds.append(1), on_lines(msg))
+    rng = np.random.default_rng(3)
+    lines = [_line(i * 0.004, 0, 0.001 * i, 0.0020, 0.0050, 0.0, rng) for i in range(100)]
+    for m in lines:
+        pub.publish(m)
+    assert ros.spin_until(lambda: len(got) >= 4, 10.0)
+    assert [g.n_profiles for g in got] == [25, 25, 25, 25]
+    assert node.dropped == {'duplicated': 0, 'out_of_order': 0} and node.gaps == 0
+    assert len(rounds) < 100          # bursts were taken in one round each
+    assert take_queued(node._sub) is None   # nothing left behind

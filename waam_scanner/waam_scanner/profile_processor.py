@@ -20,6 +20,7 @@ from waam_common import qos
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param
 from waam_common.stamps import to_ns, to_sec, to_stamp
+from waam_common.take import drain
 from waam_interfaces.msg import BeadGeometry, LineProfile
 
 from waam_scanner.conversions import profile_points
@@ -37,6 +38,9 @@ PARAMS = [
           'scanner that publishes reliably, as the simulator does)'),
     Param('gap_warning', 0.2, 's, a longer pause between two lines of a layer is reported',
           0.001, 60.0),
+    Param('burst_limit', 100, 'lines already queued that one callback works off after the '
+          'line it was called for (one executor round per line costs more than the '
+          'extraction; 0: one line per round)', 0, 10000),
     Param('flush_delay', 0.2, 's, how long after a period ends its geometry is published '
           'when no newer line arrives', 0.0, 10.0),
 ]
@@ -67,9 +71,17 @@ class ProfileProcessor(Node):
         self._warned = set()         # kinds reported in this layer
         self._pub = self.create_publisher(BeadGeometry, 'bead_geometry', qos.CONTROL)
         self._diag = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
-        self.create_subscription(LineProfile, 'line_profile', self.on_profile,
-                                 qos.RELIABLE_SENSOR if p['reliable_input'] else qos.SENSOR)
+        self.burst_limit = p['burst_limit']
+        self._sub = self.create_subscription(
+            LineProfile, 'line_profile', self._on_lines,
+            qos.RELIABLE_SENSOR if p['reliable_input'] else qos.SENSOR)
         self.create_timer(self.period, self._flush_if_due)
+
+    def _on_lines(self, msg: LineProfile) -> None:
+        """The line the executor took, then the rest of its burst, in arrival order."""
+        self.on_profile(msg)
+        for queued in drain(self._sub, self.burst_limit):
+            self.on_profile(queued)
 
     def on_profile(self, msg: LineProfile) -> None:
         if not self._check_stamp(msg):

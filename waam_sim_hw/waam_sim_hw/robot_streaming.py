@@ -114,15 +114,21 @@ class RobotStreaming(Node):
             self.robot.set_speed(0.0)
             self.runout_left = self.runout_length
 
-    def publish_state(self, stamp, force: bool = False) -> None:
-        """Publish joint_states, and torch_state every `torch_state_rate` (or if forced)."""
+    def publish_state(self, stamp, force: bool = False, joints: bool = True) -> None:
+        """Publish torch_state every `torch_state_rate` (or if forced) and, unless `joints` is
+        False (the caller publishes them later with `publish_joints`), joint_states."""
         self._tick_count += 1
         if force or self._tick_count % self._state_every == 0:
             self._publish_torch(stamp)
+        if joints:
+            self.publish_joints(stamp, self.robot.s)
+
+    def publish_joints(self, stamp, path_s: float) -> None:
+        """Publish joint_states for the robot at path position `path_s` [m] (0..L)."""
         j = self._joint_msg
         j.header.stamp = stamp
         j.header.frame_id = self._frame
-        j.position = [float(q) for q in self.robot.joint_positions(self.robot.s)]
+        j.position = [float(q) for q in self.robot.joint_positions(path_s)]
         self._joint_pub.publish(j)
 
     def _publish_torch(self, stamp) -> None:
