@@ -96,3 +96,22 @@ def test_baseline_bag_holds_the_graph_and_safe_commands(baseline):
     assert np.median([g.n_profiles for g in geoms]) == 25, 'laser lines lost'
     log = open(os.path.join(out, 'logs', 'cell_sim.log')).read()
     assert 'no command for period' not in log and 'not out within' not in log, log
+
+
+def test_baseline_bag_holds_the_250hz_streams_in_order(baseline):
+    """The simulator publishes a period's joint states and laser lines after the next
+    boundary (so that control overlaps with it): they must still come in stamp order, one
+    per stamp, 25 per printing period (the processor's 25 lines per geometry, checked above,
+    show they are also in time for it). The bag's receive times are the recorder's own sim
+    clock, which runs in 1 s steps between layers, so they are not compared here."""
+    result, _, _ = baseline
+    topics = read_bag(result['bag'])
+    for name in ('/joint_states', '/line_profile'):
+        stamp = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                          for _, m in topics[name]])
+        assert np.all(np.diff(stamp) > 0), name + ' out of stamp order or repeated'
+    lines = [m for _, m in topics['/line_profile']]
+    periods = np.floor(np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                                 for m in lines]) / 0.1 + 1e-9).astype(int)
+    _, counts = np.unique(periods, return_counts=True)
+    assert np.median(counts) == 25 and counts.max() == 25

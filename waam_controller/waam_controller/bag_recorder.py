@@ -22,6 +22,7 @@ from waam_common import qos
 from waam_common.bag_types import waam_typestore
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
+from waam_common.take import drain
 from waam_interfaces.msg import LayerPlan
 
 from waam_controller.bags.writer import BagWriter, STORAGES
@@ -117,7 +118,7 @@ class BagRecorder(Node):
             latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
             self._subs[topic] = self.create_subscription(
                 cls, topic,
-                lambda data, t=topic, n=type_name, keep=latched: self._write(t, n, data, keep),
+                lambda data, t=topic, n=type_name, keep=latched: self._on_raw(t, n, data, keep),
                 profile, raw=True)
         self._publish_status()  # the matched counts change without new topics
 
@@ -148,6 +149,13 @@ class BagRecorder(Node):
                           else ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                           else DurabilityPolicy.VOLATILE)
+
+    def _on_raw(self, topic: str, type_name: str, data: bytes, latched: bool) -> None:
+        """Write the message, then those already queued on the topic (a 250 Hz stream comes
+        in bursts; one executor round per message costs more than writing it)."""
+        self._write(topic, type_name, data, latched)
+        for queued in drain(self._subs[topic], 1000):
+            self._write(topic, type_name, queued, latched)
 
     def _write(self, topic: str, type_name: str, data: bytes, latched: bool) -> None:
         if latched and topic in self.p['repeat_latched']:

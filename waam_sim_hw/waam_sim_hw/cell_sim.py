@@ -181,7 +181,8 @@ class CellSim(Node):
         self.robot.on_plan(msg)
         # Report the new torch position at once: the sequencer waits for it, and the clock
         # may stand still (layer start) until the arc goes on.
-        self.robot.publish_state(to_stamp(self.k * self.period_ns * 1e-9), force=True)
+        self.robot.publish_state(to_stamp(self.k * self.period_ns * 1e-9), force=True,
+                                 joints=False)  # the period's joint state is out already
         if msg.active:
             self.plant.start_layer(msg.layer, 1 if msg.direction >= 0 else -1)
             start = int(round(msg.start_time * 1e9))
