@@ -29,7 +29,7 @@ from waam_model.defaults import DEFAULT_LOGLOG, resolve
 from waam_controller.core.qp import ControllerConfig
 from waam_controller.core.safety import Reason
 from waam_controller.core.strategies import make_strategy, ProgramStrategy, TickContext
-from waam_controller.core.targets import PreviousLayer, target_position
+from waam_controller.core.targets import increment_target, PreviousLayer, target_position
 
 STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
 
@@ -249,7 +249,7 @@ class GeometryController(Node):
 
     def _target(self, s: float) -> np.ndarray:
         h_star = float(np.interp(s, self.target_s, self.target_h))
-        dh = min(max(h_star - float(self.prev.at(s)), 0.0), self.config.dh_max_target)
+        dh = float(increment_target(h_star, self.prev.at(s), self.config.dh_max_target))
         return np.array([dh, self.width_target])
 
     def _report(self, step: ControlStep) -> None:

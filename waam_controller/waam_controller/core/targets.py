@@ -28,6 +28,7 @@ import numpy as np
 
 __all__ = [
     'DH_MAX_TARGET',
+    'increment_target',
     'LayerPlanner',
     'LayerRecorder',
     'PreviousLayer',
@@ -217,6 +218,12 @@ class LayerRecorder:
         return prev
 
 
+def increment_target(h_star, h_prev, dh_max_target: float = DH_MAX_TARGET) -> np.ndarray:
+    """dh* = h^(i)*(s) - h^(i-1)(s) clipped to [0, dh_max_target], m (see layer_target)."""
+    return np.clip(np.asarray(h_star, dtype=float) - np.asarray(h_prev, dtype=float), 0.0,
+                   float(dh_max_target))
+
+
 def layer_target(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer], s,
                  dh_max_target: float = DH_MAX_TARGET,
                  width: Optional[float] = None) -> np.ndarray:
@@ -248,7 +255,7 @@ def layer_target(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer], s
         h_prev = np.where(np.isnan(s_arr), np.nan, h_prev)
     else:
         h_prev = prev.at(s_arr)
-    dh = np.clip(planner.target_height(int(i), s_arr) - h_prev, 0.0, float(dh_max_target))
+    dh = increment_target(planner.target_height(int(i), s_arr), h_prev, dh_max_target)
     w = planner.width if width is None else float(width)
     return np.stack([dh, np.full_like(dh, w)], axis=-1)
 
