@@ -470,7 +470,8 @@ class TorchTick:
 def bench_tick(b: Bench) -> dict:
     import torch
     from waam_controller.core.strategies import make_strategy, TickContext
-    from waam_controller.core.targets import LayerPlanner, PreviousLayer, target_position
+    from waam_controller.core.targets import (increment_target, LayerPlanner, PreviousLayer,
+                                              target_position)
     from waam_model.core.fastpath import OnlinePredictor
     from waam_sim_hw.core.build import run_open_loop_build
     from waam_sim_hw.core.plant import ThinWallPlant
@@ -502,8 +503,8 @@ def bench_tick(b: Bench) -> dict:
         t1 = pc()
         grid, h_tgt, direction, length, prev = layer_ctx
         s_t = target_position(s_now, float(u_prev[0]), PERIOD, direction, length)
-        dh = min(max(float(np.interp(s_t, grid, h_tgt)) - float(prev.at(s_t)), 0.0),
-                 cfg.dh_max_target)
+        dh = float(increment_target(np.interp(s_t, grid, h_tgt), prev.at(s_t),
+                                    cfg.dh_max_target))
         start = 0.0 if direction > 0 else length
         ctx = TickContext(u_prev=u_prev, y_target=np.array([dh, w_star]),
                           prediction=(ybar, jac), prediction_age_s=0.0, now=k * PERIOD,
