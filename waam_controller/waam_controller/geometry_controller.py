@@ -206,6 +206,8 @@ class GeometryController(Node):
             age, version = 0.0, pred.model_version
         elif self._predictions:
             age = (t_ns - max(self._predictions)) * 1e-9
+        for queued in drain(self._torch_sub, 100):  # a torch state queued behind this tick
+            self.torch = queued
         s_now = self.torch.s if self.torch is not None else (
             0.0 if plan.direction >= 0 else plan.path_length)
         s_target = target_position(s_now, float(u_prev[0]), self.period,
