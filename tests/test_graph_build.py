@@ -115,3 +115,15 @@ def test_baseline_bag_holds_the_250hz_streams_in_order(baseline):
                                  for m in lines]) / 0.1 + 1e-9).astype(int)
     _, counts = np.unique(periods, return_counts=True)
     assert np.median(counts) == 25 and counts.max() == 25
+
+
+def test_recorded_layer_stats_match_the_bag(baseline):
+    """The sequencer records a layer only once the geometry of its last period is in: the
+    LayerStats it published equal those `waam evaluate` recomputes from the bag's
+    bead_geometry (a geometry that came after the layer was recorded would differ)."""
+    from waam_controller.report.bags import load_build
+    from waam_controller.report.evaluate import _build_entry
+    result, _, _ = baseline
+    entry, _ = _build_entry(load_build(result['bag']))
+    assert entry['stats_check']['checked']
+    assert entry['stats_check']['mismatches'] == []

@@ -14,6 +14,7 @@ build_sequencer:
     edge_exclusion: 0.005  # m, excluded at each end for the *_ex SDs
     pause_sim_during_finetune: true  # hold the sim clock while fine-tuning (sim only)
     layer_timeout: 600.0  # s (wall), longest a layer may take before abort
+    last_geometry_wait: 2.0  # s (wall), longest wait after a layer for the bead geometry of its last period before the layer is recorded without it
     service_timeout: 60.0  # s (wall), longest wait for a service answer
     finetune_layers: 1  # layers the fine-tuning uses
     state_file: ''  # JSON file where the build state is kept after every layer; a restarted sequencer given the same build_id resumes from it ("": off)

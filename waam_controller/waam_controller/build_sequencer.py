@@ -25,6 +25,7 @@ from std_srvs.srv import SetBool
 from waam_common import qos
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param
+from waam_common.stamps import to_ns
 from waam_common.take import drain
 from waam_interfaces.action import BuildPart
 from waam_interfaces.msg import (ArcState, BeadGeometry, ControlStep, LayerPlan, LayerRecord,
@@ -49,6 +50,8 @@ PARAMS = [
     Param('pause_sim_during_finetune', True, 'hold the sim clock while fine-tuning (sim only)'),
     Param('layer_timeout', 600.0, 's (wall), longest a layer may take before abort',
           1.0, 86400.0),
+    Param('last_geometry_wait', 2.0, 's (wall), longest wait after a layer for the bead '
+          'geometry of its last period before the layer is recorded without it', 0.0, 600.0),
     Param('service_timeout', 60.0, 's (wall), longest wait for a service answer', 0.1, 3600.0),
     Param('finetune_layers', 1, 'layers the fine-tuning uses', 1, 100),
     Param('state_file', '', 'JSON file where the build state is kept after every layer; a '
@@ -69,6 +72,7 @@ class BuildSequencer(Node):
         self.arc = None
         self.active_model = None
         self._geometry, self._steps, self._applied, self._temps = [], {}, {}, []
+        self._geometry_ns = -1              # newest bead geometry stamp of the layer, ns
         self._recording = False
         self._plan_pub = self.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
         self._record_pub = self.create_publisher(LayerRecord, 'layer_record', qos.RECORD)
@@ -111,6 +115,7 @@ class BuildSequencer(Node):
         if self._recording and msg.layer == self._layer:
             with self._lock:
                 self._geometry.append(msg)
+                self._geometry_ns = max(self._geometry_ns, to_ns(msg.header.stamp))
 
     def _on_step(self, msg):
         if self._recording and msg.layer == self._layer:
@@ -251,6 +256,7 @@ class BuildSequencer(Node):
             with self._lock:
                 self._layer = i
                 self._geometry, self._steps, self._applied, self._temps = [], {}, {}, []
+                self._geometry_ns = -1
             self._end_stamp = None
             self._recording = True
             self._plan_pub.publish(plan)
@@ -281,8 +287,12 @@ class BuildSequencer(Node):
             # The dwell counts from the end of the layer on the clock of the torch state
             # that reported it, not from when this node got round to it.
             t_off = self._end_stamp if self._end_stamp is not None else self.now()
-            # Let the last measurements of the layer arrive (flush of the processor).
+            # Let the last measurements of the layer arrive (flush of the processor): the
+            # geometry of the period that ends the run-out, or, when the scanner reports
+            # nothing more (a dark or dead scanner), `last_geometry_wait` s of wall time.
             self._wait(lambda: self.now() >= t_off + min(1.0, dwell), p['layer_timeout'])
+            self._wait(lambda: self._geometry_ns >= int(round(t_off * 1e9)) - 1000,
+                       p['last_geometry_wait'])
             self._recording = False
             record, st = self._record(i, direction, length, strategy)
             record.build_id = build_id
