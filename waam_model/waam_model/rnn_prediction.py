@@ -15,6 +15,7 @@ from waam_common import qos
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
 from waam_common.stamps import to_ns
+from waam_common.take import drain
 from waam_interfaces.msg import ModelInfo, ModelPrediction, ProcessCommand, WireFeedState
 
 from waam_model.core.fastpath import OnlinePredictor
@@ -68,9 +69,11 @@ class RnnPrediction(Node):
         self._last_cmd = None
         self.u_prev = self.u_nominal.copy()
         self.predictions = 0
+        self.held_inputs = 0            # boundaries without the command of period k-1
+        self._held_layer = None
         self._pub = self.create_publisher(ModelPrediction, 'prediction', qos.CONTROL)
-        self.create_subscription(ProcessCommand, 'process_command', self._on_command,
-                                 qos.CONTROL)
+        self._cmd_sub = self.create_subscription(ProcessCommand, 'process_command',
+                                                 self._on_command, qos.CONTROL)
         self.create_subscription(WireFeedState, 'wire_feed_state', self.on_boundary,
                                  qos.CONTROL)
         self.create_subscription(ModelInfo, 'model_update', self._on_update, qos.LATCHED)
@@ -118,12 +121,23 @@ class RnnPrediction(Node):
             self.u_prev = self.u_nominal.copy()
             ybar, jac = self.predictor.predict(self.u_prev)
         else:
+            # The command of period k-1 may be queued behind this boundary (another
+            # topic): take it first, or the state would advance with the one before.
+            for queued in drain(self._cmd_sub, 100):
+                self._last_cmd = queued
             cmd = self._last_cmd
             if cmd is not None and to_ns(cmd.header.stamp) == t_ns - self.period_ns:
                 self.u_prev = np.array([cmd.torch_speed, msg.applied])
             else:
                 # No command for period k-1 reached us: the hardware held the previous one.
                 self.u_prev = np.array([self.u_prev[0], msg.applied])
+                self.held_inputs += 1
+                if self._held_layer != msg.layer:
+                    self._held_layer = msg.layer
+                    self.get_logger().warn(
+                        'layer %d period %d: no command for period %d arrived before the '
+                        'boundary; advancing with the previous torch speed (%d so far)'
+                        % (msg.layer, msg.period, msg.period - 1, self.held_inputs))
             ybar, jac = self.predictor.step(self.u_prev)
         out = ModelPrediction()
         out.header.stamp = msg.header.stamp
