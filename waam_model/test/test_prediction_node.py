@@ -83,3 +83,32 @@ def test_missing_model_file_publishes_nothing_and_keeps_running(ros, tmp_path):
     wfs.publish(_boundary(0, 0.0))
     ros.spin_for(0.3)
     assert preds == [] and node.predictor is None
+
+
+@pytest.mark.parametrize('command_late_by, expected_speed', [(0.005, 0.006), (0.5, 0.0075)])
+def test_boundary_before_its_command_waits_for_it(ros, model_file, command_late_by,
+                                                  expected_speed):
+    """The command of period k-1 and the boundary of period k come on different topics, so
+    the boundary can come first: the node waits up to `command_wait` for the command and
+    advances with it; a command later than that is taken as lost (the hardware held the
+    previous speed), and the prediction still goes out."""
+    path, _ = model_file
+    node = ros.make(RnnPrediction, {'use_sim_time': False, 'model_path': path,
+                                    'command_wait': 0.1})
+    fake = ros.fake()
+    preds = []
+    fake.create_subscription(ModelPrediction, 'prediction', preds.append, qos.CONTROL)
+    cmd = fake.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
+    wfs = fake.create_publisher(WireFeedState, 'wire_feed_state', qos.CONTROL)
+    assert ros.spin_until(lambda: wfs.get_subscription_count() > 0
+                          and cmd.get_subscription_count() > 0, 10.0)
+    wfs.publish(_boundary(0, 0.0))
+    assert ros.spin_until(lambda: len(preds) == 1, 5.0)
+    wfs.publish(_boundary(1, 0.0635))           # before the command of period 0
+    ros.spin_for(command_late_by)
+    cmd.publish(ProcessCommand(torch_speed=0.006, wire_feed_rate=0.0635, arc_on=True,
+                               period=0, header=_hdr(0)))
+    assert ros.spin_until(lambda: len(preds) == 2, 5.0)
+    assert preds[1].period == 1
+    assert list(preds[1].input_applied) == pytest.approx([expected_speed, 0.0635])
+    assert node.held_inputs == (0 if expected_speed == 0.006 else 1)

@@ -10,6 +10,7 @@ model (`core.fastpath`), a few microseconds, and never touches the disk: a new m
 version announced on `model_update` is loaded between layers.
 """
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from waam_common import qos
 from waam_common.node_main import run_node
@@ -29,6 +30,9 @@ PARAMS = [
     Param('nominal_input', [0.0075, 0.0635], 'm/s, [v_T, v_W] assumed before the first '
           'command of a layer', 0.0, 1.0),
     Param('control_rate', 10.0, 'Hz, control periods per second', 1.0, 100.0),
+    Param('command_wait', 0.02, 's (wall), how long a boundary waits for the command of '
+          'period k-1 (another topic, it can come second) before the state advances with the '
+          'previous torch speed; within the controller\'s prediction_timeout', 0.0, 1.0),
 ]
 
 
@@ -77,6 +81,11 @@ class RnnPrediction(Node):
         self.create_subscription(WireFeedState, 'wire_feed_state', self.on_boundary,
                                  qos.CONTROL)
         self.create_subscription(ModelInfo, 'model_update', self._on_update, qos.LATCHED)
+        self.command_wait = p['command_wait']
+        self._waiting = None            # the boundary that waits for its command
+        self._wait_timer = self.create_timer(max(self.command_wait, 1e-3), self._on_wait_over,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._wait_timer.cancel()
 
     def _activate(self, path: str) -> None:
         model, meta = load_model(path)
@@ -104,8 +113,28 @@ class RnnPrediction(Node):
 
     def _on_command(self, msg: ProcessCommand) -> None:
         self._last_cmd = msg
+        w = self._waiting
+        if w is not None and to_ns(msg.header.stamp) == to_ns(w.header.stamp) - self.period_ns:
+            self._waiting = None
+            self._wait_timer.cancel()
+            self._predict(w)
+
+    def _on_wait_over(self) -> None:
+        self._wait_timer.cancel()
+        w, self._waiting = self._waiting, None
+        if w is not None:
+            self._predict(w)
+
+    def _has_command_for(self, msg: WireFeedState) -> bool:
+        for queued in drain(self._cmd_sub, 100):
+            self._last_cmd = queued
+        cmd = self._last_cmd
+        return cmd is not None and \
+            to_ns(cmd.header.stamp) == to_ns(msg.header.stamp) - self.period_ns
 
     def on_boundary(self, msg: WireFeedState) -> None:
+        if self._waiting is not None:   # a newer boundary: the old one waits no longer
+            self._on_wait_over()
         if not msg.arc_on:
             self.in_layer = False
             if self._pending is not None:
@@ -113,7 +142,15 @@ class RnnPrediction(Node):
             return
         if self.predictor is None:
             return
-        t_ns = to_ns(msg.header.stamp)
+        if self.in_layer and msg.period > 0 and self.command_wait > 0.0 and \
+                not self._has_command_for(msg):
+            self._waiting = msg
+            self._wait_timer.reset()
+            return
+        self._predict(msg)
+
+    def _predict(self, msg: WireFeedState) -> None:
+        """Advance the state with u_{k-1} and publish the prediction stamped t_k."""
         if msg.period == 0 or not self.in_layer:
             self.in_layer = True
             if self.reset_each_layer:
@@ -121,13 +158,10 @@ class RnnPrediction(Node):
             self.u_prev = self.u_nominal.copy()
             ybar, jac = self.predictor.predict(self.u_prev)
         else:
-            # The command of period k-1 may be queued behind this boundary (another
-            # topic): take it first, or the state would advance with the one before.
-            for queued in drain(self._cmd_sub, 100):
-                self._last_cmd = queued
-            cmd = self._last_cmd
-            if cmd is not None and to_ns(cmd.header.stamp) == t_ns - self.period_ns:
-                self.u_prev = np.array([cmd.torch_speed, msg.applied])
+            # The command of period k-1 may be queued behind this boundary (another topic):
+            # take it first, or the state would advance with the one before.
+            if self._has_command_for(msg):
+                self.u_prev = np.array([self._last_cmd.torch_speed, msg.applied])
             else:
                 # No command for period k-1 reached us: the hardware held the previous one.
                 self.u_prev = np.array([self.u_prev[0], msg.applied])
@@ -135,8 +169,8 @@ class RnnPrediction(Node):
                 if self._held_layer != msg.layer:
                     self._held_layer = msg.layer
                     self.get_logger().warn(
-                        'layer %d period %d: no command for period %d arrived before the '
-                        'boundary; advancing with the previous torch speed (%d so far)'
+                        'layer %d period %d: no command for period %d within command_wait of '
+                        'the boundary; advancing with the previous torch speed (%d so far)'
                         % (msg.layer, msg.period, msg.period - 1, self.held_inputs))
             ybar, jac = self.predictor.step(self.u_prev)
         out = ModelPrediction()
