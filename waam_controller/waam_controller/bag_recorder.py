@@ -154,6 +154,10 @@ class BagRecorder(Node):
         """Write the message, then those already queued on the topic (a 250 Hz stream comes
         in bursts; one executor round per message costs more than writing it)."""
         self._write(topic, type_name, data, latched)
+        if latched:
+            # latched topics are slow, and layer_plan starts the next build's bag in
+            # _on_plan, which must see each plan before the plan is written
+            return
         for queued in drain(self._subs[topic], 1000):
             self._write(topic, type_name, queued, latched)
 

@@ -25,7 +25,8 @@ from waam_interfaces.msg import BeadGeometry, LineProfile
 
 from waam_scanner.conversions import profile_points
 from waam_scanner.core.height_map import LayerHeightMap
-from waam_scanner.core.profile import extract_geometry, ScannerParams, window_geometry
+from waam_scanner.core.profile import (extract_geometry, Geometry, ScannerParams,
+                                       window_geometry)
 
 PARAMS = [
     Param('control_rate', 10.0, 'Hz, rate of bead_geometry (one per control period)',
@@ -44,6 +45,9 @@ PARAMS = [
     Param('flush_delay', 0.2, 's, how long after a period ends its geometry is published '
           'when no newer line arrives', 0.0, 10.0),
 ]
+
+
+OVERSIZED = Geometry.invalid('oversized')
 
 
 class ProfileProcessor(Node):
@@ -98,8 +102,11 @@ class ProfileProcessor(Node):
             self.layer = msg.layer
         self.direction = msg.direction
         self._window = window
-        y, z = profile_points(msg)
-        g = extract_geometry(y, z, self.params, max_points=self.max_points)
+        if max(len(msg.y), len(msg.z)) > self.max_points:
+            g = OVERSIZED  # refused before its points are converted (a flood costs nothing)
+        else:
+            y, z = profile_points(msg)
+            g = extract_geometry(y, z, self.params, max_points=self.max_points)
         if not g.valid:
             self.invalid_lines += 1
         self._geoms.append(g)

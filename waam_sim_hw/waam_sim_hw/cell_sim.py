@@ -140,7 +140,6 @@ class CellSim(Node):
         self._post_layer = False        # the hold is the end-of-layer one (fine steps)
         self._clock_msg = None
         self._clock_wall = 0.0
-        self._streams = []              # joint states and lines not yet published
 
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK)
         self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy', qos.CONTROL)
@@ -202,28 +201,6 @@ class CellSim(Node):
 
     # --- the loop -----------------------------------------------------------------------
     def _run(self) -> None:
-        try:
-            self._step_periods()
-        finally:
-            self._flush_streams()   # a hold or a pause: nothing waits for a boundary
-
-    def _flush_streams(self) -> None:
-        """Publish the joint states and laser lines of the period just simulated.
-
-        They go out after the next period boundary, so that the prediction and the
-        controller work on the next command while this process serialises the 250 Hz
-        streams (the two cores overlap instead of taking turns). Their stamps, contents and
-        order are those of the simulation; only their publication follows the boundary.
-        The torch states and /clock went out during the period, in time order.
-        """
-        streams, self._streams = self._streams, []
-        for stamp, layer, direction, torch_s, path_s, surface in streams:
-            self.robot.publish_joints(stamp, path_s)
-            if surface is not None:
-                self.scanner.publish_line(stamp, layer, direction, torch_s,
-                                          lambda _s, top=surface: top)
-
-    def _step_periods(self) -> None:
         wall_end = time.monotonic() + 0.02  # stay responsive to callbacks
         if self.paused:
             self._refresh_clock()
@@ -242,7 +219,6 @@ class CellSim(Node):
                 self._hold_ns = None
             if not self._boundary_done:
                 self._begin_period()
-                self._flush_streams()
             if self.layer_in_progress and not self._processing_done():
                 if time.monotonic() - self._wait_since < self.timeout:
                     self._refresh_clock()
@@ -322,14 +298,11 @@ class CellSim(Node):
                         self._post_layer = True
                 if j == self.substeps:
                     self._publish_clock(stamp)
-                self.robot.publish_state(stamp, force=j == self.substeps, joints=False)
-                surface = None
+                self.robot.publish_state(stamp, force=j == self.substeps)
                 if self.layer_in_progress:
-                    surface = self.plant.surface(
-                        self.scanner.scan_position(self.robot.s, direction))
+                    self.scanner.publish_line(stamp, self.robot.layer, direction, self.robot.s,
+                                              self.plant.surface)
                     self._scanned.add(self.k)
-                self._streams.append((stamp, self.robot.layer, direction, self.robot.s,
-                                      robot.s, surface))
             if arc and self.layer_period % self.temp_every == 0:
                 self._publish_temperature(stamp, robot.s, direction)
             self.layer_period += 1
