@@ -236,14 +236,6 @@ class BuildSequencer(Node):
                 i.node_name for i in self.get_subscriptions_info_by_topic(
                     self._plan_pub.topic_name)}, 10.0, goal_handle):
             self.get_logger().warn('no geometry_controller listens to the layer plan yet')
-        if strategy in ('rnn', 'rnn_adaptive') and not self._wait(
-                lambda: self.active_model is not None and 'geometry_controller' in {
-                    i.node_name for i in self.get_subscriptions_info_by_topic('prediction')},
-                self.p['service_timeout'], goal_handle):
-            # the node loads torch and the model at start-up: a build started before it is
-            # up runs its first periods without predictions (the controller falls back)
-            self.get_logger().warn('no active model announced yet: the first periods may '
-                                   'run without predictions')
         for i in range(first, n_layers):
             direction = planner.direction(i)
             plan = LayerPlan()
