@@ -9,6 +9,8 @@ paper) or warm-started, by parameter. The per-tick path is the numpy export of t
 model (`core.fastpath`), a few microseconds, and never touches the disk: a new model
 version announced on `model_update` is loaded between layers.
 """
+from typing import Optional
+
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -117,7 +119,7 @@ class RnnPrediction(Node):
         if w is not None and to_ns(msg.header.stamp) == to_ns(w.header.stamp) - self.period_ns:
             self._waiting = None
             self._wait_timer.cancel()
-            self._predict(w)
+            self._predict(w, True)
 
     def _on_wait_over(self) -> None:
         self._wait_timer.cancel()
@@ -142,14 +144,17 @@ class RnnPrediction(Node):
             return
         if self.predictor is None:
             return
-        if self.in_layer and msg.period > 0 and self.command_wait > 0.0 and \
-                not self._has_command_for(msg):
-            self._waiting = msg
-            self._wait_timer.reset()
+        if self.in_layer and msg.period > 0:
+            have = self._has_command_for(msg)
+            if not have and self.command_wait > 0.0:
+                self._waiting = msg
+                self._wait_timer.reset()
+                return
+            self._predict(msg, have)
             return
         self._predict(msg)
 
-    def _predict(self, msg: WireFeedState) -> None:
+    def _predict(self, msg: WireFeedState, have_command: Optional[bool] = None) -> None:
         """Advance the state with u_{k-1} and publish the prediction stamped t_k."""
         if msg.period == 0 or not self.in_layer:
             self.in_layer = True
@@ -160,7 +165,9 @@ class RnnPrediction(Node):
         else:
             # The command of period k-1 may be queued behind this boundary (another topic):
             # take it first, or the state would advance with the one before.
-            if self._has_command_for(msg):
+            if have_command is None:
+                have_command = self._has_command_for(msg)
+            if have_command:
                 self.u_prev = np.array([self._last_cmd.torch_speed, msg.applied])
             else:
                 # No command for period k-1 reached us: the hardware held the previous one.

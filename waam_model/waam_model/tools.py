@@ -189,7 +189,7 @@ def _add_common(p: argparse.ArgumentParser, epochs_help: str) -> None:
                    help='how an NN-NARX is trained: series-parallel (teacher forcing: the '
                         'measured past outputs fill the regressor; the paper\'s "standard '
                         'backpropagation", and fast) or simulation (its own predictions fed '
-                        'back, backpropagation through time; about 40x slower on a CPU). '
+                        'back, backpropagation through time; about 25x slower per epoch on a CPU). '
                         'Validation, model selection and the errors are in free run either '
                         'way (default: %(default)s)')
     p.add_argument('--threads', type=_positive_int, default=1,
