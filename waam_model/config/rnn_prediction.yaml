@@ -7,4 +7,4 @@ rnn_prediction:
     state_reset: 'layer_start'  # model state at arc on: zero (paper) or kept
     nominal_input: [0.0075, 0.0635]  # m/s, [v_T, v_W] assumed before the first command of a layer
     control_rate: 10.0  # Hz, control periods per second
-    command_wait: 0.02  # s (wall), how long a boundary waits for the command of period k-1 before the state advances with the previous torch speed
+    command_wait: 0.0  # s (wall), how long a boundary waits for the command of period k-1 before the state advances with the previous torch speed

@@ -32,7 +32,7 @@ PARAMS = [
     Param('nominal_input', [0.0075, 0.0635], 'm/s, [v_T, v_W] assumed before the first '
           'command of a layer', 0.0, 1.0),
     Param('control_rate', 10.0, 'Hz, control periods per second', 1.0, 100.0),
-    Param('command_wait', 0.02, 's (wall), how long a boundary waits for the command of '
+    Param('command_wait', 0.0, 's (wall), how long a boundary waits for the command of '
           'period k-1 (another topic, it can come second) before the state advances with the '
           'previous torch speed; within the controller\'s prediction_timeout', 0.0, 1.0),
 ]
