@@ -293,6 +293,9 @@ def test_prediction_node_killed_mid_layer_and_restarted(graph_run):
         lambda m: (periods.append((m.layer, m.period)),
                    m.fallback_reason and fallbacks.append(m.layer)), qos.CONTROL)
     pause = g.node.create_client(SetBool, 'pause_simulation')
+    from waam_interfaces.msg import ModelInfo
+    models = []
+    g.node.create_subscription(ModelInfo, 'active_model', models.append, qos.LATCHED)
 
     def set_pause(on):
         future = pause.call_async(SetBool.Request(data=on))
@@ -305,8 +308,16 @@ def test_prediction_node_killed_mid_layer_and_restarted(graph_run):
     # The sim clock waits while the node restarts (seconds of wall time: torch import), so
     # the rest of layer 0 and layer 1 see it back.
     set_pause(True)
+    announced = len(models)
     g.graph.restart('rnn_prediction')
-    time.sleep(1.0)  # its subscriptions match
+    # its model is announced again and its endpoints are matched before the clock runs on
+    assert g.spin_until(lambda: len(models) > announced, 60.0), 'no model announced'
+    assert g.spin_until(lambda: {'geometry_controller'} <= {
+        i.node_name for i in g.node.get_subscriptions_info_by_topic('prediction')} and {
+        'rnn_prediction'} <= {i.node_name for i in g.node.get_publishers_info_by_topic(
+            'prediction')} and {'rnn_prediction'} <= {
+        i.node_name for i in g.node.get_subscriptions_info_by_topic('wire_feed_state')}, 30.0)
+    g.spin_until(lambda: False, 1.5)  # the publishers' side of each match completes
     set_pause(False)
     assert g.spin_until(result.done, 300.0)
     r = result.result().result

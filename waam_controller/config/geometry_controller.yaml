@@ -18,4 +18,5 @@ geometry_controller:
     loglog_path: ''  # log-log coefficients (JSON); "": the shipped ones
     max_layer_height_target: 0.004  # m, cap on dh* per step
     prediction_timeout: 0.05  # s (wall), wait for the prediction of a period
+    first_prediction_timeout: 1.0  # s (wall), period 0 of a layer, while a model is announced
     qp_max_iterations: 4000  # OSQP iteration cap per solve (a cap of 1 makes every solve end unsolved: fault injection)

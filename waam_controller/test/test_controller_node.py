@@ -132,3 +132,32 @@ def test_bad_or_missing_prediction_falls_back_safely(ros, fault):
     assert ros.spin_until(lambda: rig.diags, 2.0)
     assert 'fallback' in rig.diags[-1].status[0].message
     assert sum(rig.node.fallbacks.values()) == 5
+
+
+@pytest.mark.parametrize('announced', [True, False])
+def test_period_zero_waits_longer_only_for_an_announced_model(ros, announced):
+    """At period 0 the first boundary of a build may reach the prediction node late: with a
+    live node that announced its model (latched active_model) the controller waits up to
+    `first_prediction_timeout` for it; without one it falls back after `prediction_timeout`
+    (the model is unavailable) and never waits for a prediction that cannot come."""
+    from waam_interfaces.msg import ModelInfo
+    rig = Rig(ros, 'rnn', {'first_prediction_timeout': 1.0})
+    if announced:
+        info = rig.fake.create_publisher(ModelInfo, 'active_model', qos.LATCHED)
+        info.publish(ModelInfo(version=1, structure='rnn', size=16))
+        assert ros.spin_until(rig.node.model_announced, 5.0)
+    stamp = to_stamp(0.0)
+    rig.torch.publish(TorchState(s=0.0, direction=1, path_length=0.11, moving=True))
+    rig.wfs.publish(WireFeedState(header=Header(stamp=stamp), period=0, arc_on=True,
+                                  applied=0.0635))
+    ros.spin_for(0.3)  # well past prediction_timeout (0.05 s), within the first one
+    rig.pred.publish(ModelPrediction(header=Header(stamp=stamp), period=0, valid=True,
+                                     free_response=[0.0018, 0.0052], jacobian=np.ravel(J),
+                                     model_version=1))
+    assert ros.spin_until(lambda: rig.steps, 5.0)
+    step = rig.steps[0]
+    if announced:
+        assert not step.fallback_reason and step.model_version == 1
+    else:
+        assert step.fallback_reason == 'model_unavailable'
+    _check_invariants(rig.cmds)

@@ -35,6 +35,11 @@ from waam_interfaces.srv import FineTune
 from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
 from waam_controller.core.targets import LayerPlanner, PreviousLayer
 
+#: s (wall) after the graph shows the prediction path: the middleware completes each match
+#: on the publisher's side moments after the subscriber's side is visible
+PATH_SETTLE_S = 1.0
+#: s (wall), longest wait for the prediction node's endpoints before the first layer
+PATH_WAIT_S = 10.0
 STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
 
 PARAMS = [
@@ -147,6 +152,31 @@ class BuildSequencer(Node):
             time.sleep(0.01)
         return predicate()
 
+    def _prediction_path_known(self) -> bool:
+        """The graph holds the control path through the prediction node: boundaries in,
+        predictions out to the controller. (The node creates these endpoints after it
+        loaded its model or failed to: a node without a model needs no waiting for.)"""
+        def names(infos):
+            return {i.node_name for i in infos}
+        return ('rnn_prediction' in names(self.get_subscriptions_info_by_topic(
+                    'wire_feed_state'))
+                and 'rnn_prediction' in names(self.get_publishers_info_by_topic(
+                    'prediction'))
+                and 'geometry_controller' in names(self.get_subscriptions_info_by_topic(
+                    'prediction')))
+
+    def _wait_prediction_path(self, goal_handle) -> None:
+        """Bounded wait before the first layer of a build that needs predictions: the
+        prediction node loads torch and its model at start-up, and a build started before
+        its endpoints are matched runs its first periods without predictions (fallbacks).
+        The graph shows each side of a match before the other side completes it, hence the
+        settle time after it."""
+        if self._wait(self._prediction_path_known, PATH_WAIT_S, goal_handle):
+            time.sleep(PATH_SETTLE_S)
+        else:
+            self.get_logger().warn('no rnn_prediction node on the control path: the build '
+                                   'runs without predictions (the controller falls back)')
+
     def _call(self, client, request):
         if not client.wait_for_service(timeout_sec=min(5.0, self.p['service_timeout'])):
             return None
@@ -236,6 +266,8 @@ class BuildSequencer(Node):
                 i.node_name for i in self.get_subscriptions_info_by_topic(
                     self._plan_pub.topic_name)}, 10.0, goal_handle):
             self.get_logger().warn('no geometry_controller listens to the layer plan yet')
+        if strategy in ('rnn', 'rnn_adaptive'):
+            self._wait_prediction_path(goal_handle)
         for i in range(first, n_layers):
             direction = planner.direction(i)
             plan = LayerPlan()

@@ -6,8 +6,10 @@ prediction node answers with the prediction stamped t_k; this node takes exactly
 prediction (not an older one), the target y* at the path position the torch will reach,
 solves the QP and publishes u_k stamped t_k. Strategies that need no model (baseline,
 log-log) answer the boundary at once. If the prediction stamped t_k has not arrived within
-`prediction_timeout` of wall time, the controller falls back (hold or log-log, by parameter)
-and says so on `diagnostics`; every command it publishes lies within the bounds and rate
+`prediction_timeout` of wall time (`first_prediction_timeout` at period 0 of a layer while a
+live prediction node has announced its model on `active_model`: the first boundary of a build
+can reach it late), the controller falls back (hold or log-log, by parameter) and says so on
+`diagnostics`; every command it publishes lies within the bounds and rate
 limits whatever arrives (see core.safety).
 """
 import math
@@ -21,8 +23,8 @@ from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
 from waam_common.stamps import to_ns, to_stamp
 from waam_common.take import drain
-from waam_interfaces.msg import (ControlStep, LayerPlan, ModelPrediction, ProcessCommand,
-                                 TorchState, WireFeedState)
+from waam_interfaces.msg import (ControlStep, LayerPlan, ModelInfo, ModelPrediction,
+                                 ProcessCommand, TorchState, WireFeedState)
 from waam_model.core.loglog import LogLogModel
 from waam_model.defaults import DEFAULT_LOGLOG, resolve
 
@@ -52,6 +54,10 @@ PARAMS = [
     Param('loglog_path', '', 'log-log coefficients (JSON); "": the shipped ones'),
     Param('max_layer_height_target', 0.004, 'm, cap on dh* per step', 1e-4, 0.02),
     Param('prediction_timeout', 0.05, 's (wall), wait for the prediction of a period',
+          0.001, 5.0),
+    Param('first_prediction_timeout', 1.0, 's (wall), wait for the prediction of period 0 of a '
+          'layer while a live prediction node has announced its model (the first boundary of a '
+          'build can reach it late: discovery); below the simulator\'s lockstep_timeout',
           0.001, 5.0),
     Param('qp_max_iterations', 4000, 'OSQP iteration cap per solve (a cap of 1 makes every '
           'solve end unsolved: fault injection)', 1, 100000),
@@ -98,6 +104,7 @@ class GeometryController(Node):
         self._pending = None
         self._early = None
         self._model_seen = False
+        self._announced = None          # the ModelInfo a prediction node announced
         self.u_start = np.array(self.config.u_nominal, dtype=float)
         self._cmd_pub = self.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
         self._step_pub = self.create_publisher(ControlStep, 'control_step', qos.CONTROL)
@@ -114,6 +121,12 @@ class GeometryController(Node):
         self._deadline = self.create_timer(self.timeout, self._on_deadline,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._deadline.cancel()
+        self._first_deadline = self.create_timer(p['first_prediction_timeout'],
+                                                 self._on_deadline,
+                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._first_deadline.cancel()
+        self._model_sub = self.create_subscription(ModelInfo, 'active_model', self._on_model,
+                                                   qos.LATCHED)
 
     # --- inputs -------------------------------------------------------------------------
     def on_plan(self, msg: LayerPlan) -> None:
@@ -150,6 +163,13 @@ class GeometryController(Node):
         if self._early is not None and self._early.layer == msg.layer:
             self.on_boundary(self._early)
 
+    def _on_model(self, msg: ModelInfo) -> None:
+        self._announced = msg
+
+    def model_announced(self) -> bool:
+        """A prediction node that is still there announced a model (latched active_model)."""
+        return self._announced is not None and self._model_sub.get_publisher_count() > 0
+
     def _on_torch(self, msg: TorchState) -> None:
         # the newest of a burst is the one that counts: take the queued ones in this round
         for queued in drain(self._torch_sub, 100):
@@ -176,6 +196,8 @@ class GeometryController(Node):
         self._pending = (t_ns, msg.period, u_prev)
         if not self.strategy.needs_prediction or t_ns in self._predictions:
             self._tick()
+        elif msg.period == 0 and self.model_announced():
+            self._first_deadline.reset()
         else:
             self._deadline.reset()
 
@@ -190,6 +212,7 @@ class GeometryController(Node):
 
     def _on_deadline(self) -> None:
         self._deadline.cancel()
+        self._first_deadline.cancel()
         if self._pending is not None:
             self._tick()
 
@@ -198,6 +221,7 @@ class GeometryController(Node):
         t_ns, k, u_prev = self._pending
         self._pending = None
         self._deadline.cancel()
+        self._first_deadline.cancel()
         plan = self.plan
         pred = self._predictions.get(t_ns)
         prediction, age, version = None, math.inf, 0
@@ -216,7 +240,8 @@ class GeometryController(Node):
         start = 0.0 if plan.direction >= 0 else plan.path_length
         ctx = TickContext(u_prev=u_prev, y_target=y_target, prediction=prediction,
                           prediction_age_s=age, now=t_ns * 1e-9,
-                          model_available=self._model_seen or not self.strategy.needs_prediction,
+                          model_available=(self._model_seen or self.model_announced()
+                                           or not self.strategy.needs_prediction),
                           path_fraction=abs(s_target - start) / plan.path_length)
         out = self.strategy.step(ctx)
         fell_back = out.reason is not Reason.OK
