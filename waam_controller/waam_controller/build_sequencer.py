@@ -84,10 +84,12 @@ class BuildSequencer(Node):
         self._torch_sub = self.create_subscription(TorchState, 'torch_state', self._on_torch,
                                                    qos.STATE)
         self.create_subscription(ArcState, 'arc_state', self._on_arc, qos.LATCHED)
-        self.create_subscription(BeadGeometry, 'bead_geometry', self._on_geometry, qos.CONTROL)
-        self.create_subscription(ControlStep, 'control_step', self._on_step, qos.CONTROL)
-        self.create_subscription(WireFeedState, 'wire_feed_state', self._on_feed, qos.CONTROL)
-        self.create_subscription(Temperature, 'temperature_proxy', self._on_temp, qos.CONTROL)
+        # every sample of these counts in the layer record and its statistics: a deep queue
+        for cls, topic, cb in ((BeadGeometry, 'bead_geometry', self._on_geometry),
+                               (ControlStep, 'control_step', self._on_step),
+                               (WireFeedState, 'wire_feed_state', self._on_feed),
+                               (Temperature, 'temperature_proxy', self._on_temp)):
+            self.create_subscription(cls, topic, cb, qos.CONTROL_RECORD)
         self.create_subscription(ModelInfo, 'active_model', self._on_model, qos.LATCHED)
         self._arc_client = self.create_client(SetBool, 'arc_enable')
         self._tune_client = self.create_client(FineTune, 'fine_tune')

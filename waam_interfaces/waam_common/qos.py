@@ -13,6 +13,12 @@ RELIABLE_SENSOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
 CONTROL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
+# The same streams for a subscriber that must keep every sample for a record (the build
+# sequencer's per-layer statistics): CONTROL matching, a queue deep enough for a stalled
+# executor (depth 20 is 80 ms of wall time at 10 Hz and 25x real time).
+CONTROL_RECORD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.VOLATILE)
 # Streamed robot state at 250 Hz: reliable so the sequencer sees the path end.
 STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                    reliability=ReliabilityPolicy.RELIABLE,
