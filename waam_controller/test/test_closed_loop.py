@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from waam_controller.core.closed_loop import simulate_build
+from waam_controller.core.closed_loop import model_loop_response, simulate_build
 from waam_controller.core.qp import ControllerConfig, NODE_PARAMS
 from waam_controller.offline import sweep_points
 from waam_model.core.io import load_model
@@ -121,6 +121,9 @@ def test_offline_command_table_and_json(tmp_path):
     assert got == [('baseline', 0.3), ('rnn', 0.3), ('rnn', 0.1)]
     sds = [x['summary']['mean_height_sd'] for x in doc['results'] if x['strategy'] == 'rnn']
     assert sds[0] != sds[1]
+    loops = [x['model_loop'] for x in doc['results']]
+    assert loops[0] is None and all(x['settling_time_s'] > 0 for x in loops[1:])
+    assert 'loop settle s' in r.stdout
 
 
 def test_offline_command_rejects_bad_input():
@@ -130,3 +133,22 @@ def test_offline_command_rejects_bad_input():
     assert r.returncode == 2 and 'alpha' in r.stderr
     r = _waam('offline', '--set', 'gain=2.0', '--layers', '1')
     assert r.returncode == 2 and "unknown parameter 'gain'" in r.stderr
+
+
+def test_model_loop_response_tells_ringing_from_damping(models):
+    """The shipped RNN with the paper's regularisation rings against the controller (no
+    plant in the loop); ten times the v_T weight damps it. Both stay in the box and the
+    rate limits, and a baseline has no model loop."""
+    model, _ = models
+    paper = model_loop_response('rnn', CFG, model)
+    damped = model_loop_response('rnn', ControllerConfig(lam=(0.1, 0.1)), model)
+    for r in (paper, damped):
+        assert r.u.shape == r.predicted.shape == (150, 2)
+        assert np.all(r.u >= np.asarray(CFG.u_min) - 1e-12)
+        assert np.all(r.u <= np.asarray(CFG.u_max) + 1e-12)
+        steps = np.abs(np.diff(np.vstack([np.asarray(CFG.u_nominal)[None], r.u]), axis=0))
+        assert np.all(steps <= np.asarray(CFG.du_max) + 1e-12)
+    assert paper.crossings >= 4 and paper.swing > 4 * damped.swing
+    assert damped.settling_time < paper.settling_time
+    with pytest.raises(ValueError, match='uses no model'):
+        model_loop_response('baseline', CFG, model)

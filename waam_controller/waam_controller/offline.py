@@ -9,6 +9,9 @@ into that file unchanged:
         --sweep regularisation='0.01,0.1;0.1,0.01'
 
 A 25-layer build takes 1-3 s (rnn_adaptive: 15-30 s, it fine-tunes after every layer).
+For the model strategies it also prints how the controller settles against its own model
+alone with a constant target (`core.closed_loop.model_loop_response`): with the paper's
+regularisation the shipped RNN rings for about 15 s, with 0.1 on v_T it settles in 4 s.
 The graph (`waam experiment`) remains the reference: it adds the scanner, the feeder's
 quantisation and the timing of the real node graph.
 """
@@ -64,7 +67,7 @@ def sweep_points(sets, sweeps, allowed) -> list:
 
 def cmd_offline(args) -> int:
     import torch
-    from waam_controller.core.closed_loop import simulate_build
+    from waam_controller.core.closed_loop import model_loop_response, simulate_build
     from waam_controller.core.qp import ControllerConfig, NODE_PARAMS
     from waam_controller.graph import config_path, read_node_params
     from waam_model.core.io import load_model, ModelFileError
@@ -111,24 +114,37 @@ def cmd_offline(args) -> int:
                                  n_layers=args.layers, seed=args.seed, dwell=args.dwell)
             wall = time.perf_counter() - t0
             m = res.summary
+            loop = (model_loop_response(strategy, cfg, model)
+                    if strategy.startswith('rnn') else None)
             accepted = sum(1 for x in res.finetune if x['accepted'])
             fallbacks = sum(v for k, v in res.reasons.items() if k != 'ok')
             results.append({'parameters': point, 'strategy': strategy,
                             'summary': m, 'fallbacks': fallbacks,
                             'finetune_accepted': accepted,
-                            'finetune_runs': len(res.finetune), 'wall_s': wall})
+                            'finetune_runs': len(res.finetune), 'wall_s': wall,
+                            'model_loop': None if loop is None else {
+                                'settling_time_s': loop.settling_time,
+                                'torch_speed_swing': loop.swing,
+                                'crossings': loop.crossings}})
             rows.append([label if strategy != 'baseline' else '-', strategy,
                          '%.3f' % (MM * m['mean_height_sd']),
                          '%.3f' % (MM * m['mean_width_sd']),
                          '%.3f' % (MM * m['mean_height_sd_ex']),
                          '%.3f' % (MM * m['mean_width_sd_ex']), str(fallbacks),
                          '%d/%d' % (accepted, len(res.finetune)) if res.finetune else '-',
+                         '-' if loop is None else '%.1f' % loop.settling_time,
+                         '-' if loop is None else '%.2f' % (MM * loop.swing),
                          '%.1f' % wall])
             if args.progress:
                 print('  %s %s done in %.1f s' % (label, strategy, wall), file=sys.stderr)
     print('layer-averaged SD over %d layers, seed %d, in process [mm]' % (args.layers, args.seed))
     print(format_table(['parameters', 'strategy', 'height', 'width', 'height EX', 'width EX',
-                        'fallbacks', 'fine-tuned', 'wall s'], rows))
+                        'fallbacks', 'fine-tuned', 'loop settle s', 'loop v_T swing',
+                        'wall s'], rows))
+    if any(r['model_loop'] for r in results):
+        print('loop: the controller against its own model alone, constant target [dh*, w*], '
+              'from u*: when v_T stays within 0.1 mm/s of its final value, and its '
+              'peak-to-peak after 2 s in mm/s (ringing there shows in the wall)')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump({'layers': args.layers, 'seed': args.seed, 'dwell': args.dwell,

@@ -206,3 +206,53 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     return ClosedLoopResult(strategy, stats, build_summary(stats), traces, s_grid, heights,
                             tune_log, reasons)
 
+
+@dataclass
+class ModelLoopResponse:
+    """The controller run against its own model alone, with a constant target (SI units)."""
+
+    u: np.ndarray                # [T, 2] commands, m/s
+    predicted: np.ndarray        # [T, 2] the model's output for them, m
+    settling_time: float         # s until v_T stays within `band` of its final value
+    swing: float                 # m/s, peak-to-peak v_T after the first 2 s
+    crossings: int               # times v_T swings across its final value (beyond `band`)
+
+
+def model_loop_response(strategy: str, config: Optional[ControllerConfig], model,
+                        target=None, n_periods: int = 150,
+                        band: float = 1e-4) -> ModelLoopResponse:
+    """How the one-step controller and the model settle together, without the plant.
+
+    With a constant target (default: the config's [dh*, w*]) the loop of the strategy
+    ('rnn') and the model (reset to x0 = 0, started at u*) has no disturbance: what it
+    does is the damping that the regularisation, the step size and the rate limits give
+    this model. A lightly damped loop rings at the same frequency inside a build, where
+    the targets move; `waam offline` prints these figures next to the SDs so that a
+    setting can be judged before a build. `band` is in m/s (default 0.1 mm/s).
+    """
+    cfg = config if config is not None else ControllerConfig()
+    strat = make_strategy(strategy, cfg)
+    if not strat.needs_prediction:
+        raise ValueError('model_loop_response: strategy %r uses no model' % strategy)
+    predictor = _model_predictor(model)
+    y_target = np.asarray(cfg.target if target is None else target, dtype=float)
+    u = np.array(strat.reset_layer(np.array(cfg.u_nominal, dtype=float)), dtype=float)
+    predictor.reset()
+    us, ys = [], []
+    for k in range(int(n_periods)):
+        pred = predictor.predict(u) if k == 0 else predictor.step(u)
+        out = strat.step(TickContext(u_prev=u, y_target=y_target, prediction=pred,
+                                     now=k * cfg.period, path_fraction=k / n_periods))
+        u = np.array(out.u, dtype=float)
+        us.append(u)
+        ys.append(np.asarray(out.predicted_y, dtype=float))
+    us, ys = np.array(us), np.array(ys)
+    vt = us[:, 0]
+    outside = np.nonzero(np.abs(vt - vt[-1]) > band)[0]
+    settle = (outside[-1] + 1) * cfg.period if outside.size else 0.0
+    late = vt[min(int(round(2.0 / cfg.period)), len(vt) - 1):]
+    swing = float(np.ptp(late)) if late.size else 0.0
+    e = vt - vt[-1]
+    side = np.sign(e[np.abs(e) > band])
+    crossings = int(np.count_nonzero(np.diff(side) != 0)) if side.size > 1 else 0
+    return ModelLoopResponse(us, ys, float(settle), swing, crossings)
