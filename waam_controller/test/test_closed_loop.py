@@ -152,3 +152,23 @@ def test_model_loop_response_tells_ringing_from_damping(models):
     assert damped.settling_time < paper.settling_time
     with pytest.raises(ValueError, match='uses no model'):
         model_loop_response('baseline', CFG, model)
+
+
+def test_tuned_parameter_folder_changes_only_the_regularisation(models):
+    """config/tuned/geometry_controller.yaml (for --params-dir) is the paper's file with
+    Lambda = 0.1 I, a valid configuration whose loop with the shipped RNN settles faster."""
+    from waam_controller.graph import config_path, read_node_params
+    paper = read_node_params(config_path('waam_controller:geometry_controller.yaml'))
+    tuned_path = config_path('waam_controller:geometry_controller.yaml',
+                             os.path.join(os.path.dirname(config_path(
+                                 'waam_controller:geometry_controller.yaml')), 'tuned'))
+    assert tuned_path.endswith(os.path.join('tuned', 'geometry_controller.yaml'))
+    tuned = read_node_params(tuned_path)
+    assert set(tuned) == set(paper)
+    assert {k for k in paper if tuned[k] != paper[k]} == {'regularisation'}
+    assert tuned['regularisation'] == [0.1, 0.1] and paper['regularisation'] == [0.01, 0.1]
+    cfg = ControllerConfig.from_node_params(tuned).validate()
+    model, _ = models
+    assert model_loop_response('rnn', cfg, model).settling_time < \
+        model_loop_response('rnn', ControllerConfig.from_node_params(paper).validate(),
+                            model).settling_time
