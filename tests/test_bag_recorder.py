@@ -98,3 +98,47 @@ def test_sigkill_leaves_a_readable_bag(tmp_path):
     due = [m for t, m in sent if t < killed_at - 1.0]
     assert len(got) >= len(due) > 100
     assert [m.period for m in got[:len(due)]] == [m.period for m in due]
+
+
+def test_split_by_build_keeps_a_backlog_in_the_bag_of_its_build(tmp_path):
+    """A burst of build b1 still queued at the recorder when the plan of build b2 arrives
+    goes into b1's bag, not b2's (the recorder handles the plan ahead of the backlog)."""
+    domain = next_domain_id()
+    folder = tmp_path / 'bags'
+    rec = _recorder(str(folder), domain, str(tmp_path / 'rec.log'),
+                    ['-p', 'split_by_build:=true'])
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = Node('bag_source', context=ctx)
+    try:
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        big = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        pub = node.create_publisher(ProcessCommand, 'process_command', big)
+        plan = node.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
+        plan.publish(LayerPlan(build_id='b1', layer=0, s=[0.0, 0.11], active=True))
+        end = time.monotonic() + 20.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < end:
+            time.sleep(0.02)
+        assert pub.get_subscription_count() > 0, 'recorder never subscribed'
+        time.sleep(0.5)
+        n1 = 800                     # within the recorder's queue depth (1000)
+        for i in range(n1):          # as fast as it goes: a backlog at the recorder
+            pub.publish(ProcessCommand(layer=1, period=i, arc_on=True))
+        plan.publish(LayerPlan(build_id='b2', layer=0, s=[0.0, 0.11], active=True))
+        for i in range(50):
+            pub.publish(ProcessCommand(layer=2, period=i, arc_on=True))
+            time.sleep(0.01)
+        time.sleep(2.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert rec.interrupt() == 0, rec.output()
+    b1 = _read(str(folder / 'b1'))['/process_command']
+    b2 = _read(str(folder / 'b2'))['/process_command']
+    # every message of b1 in b1's bag, in order; b2's bag holds nothing of b1 (messages
+    # of b2 received before its plan may sit at the end of b1's bag: topics are not
+    # ordered against each other)
+    assert [m.period for m in b1 if m.layer == 1] == list(range(n1))
+    assert {m.layer for m in b2} == {2}
+    assert [m.period for m in b1 + b2 if m.layer == 2] == list(range(50))

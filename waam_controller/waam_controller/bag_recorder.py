@@ -59,6 +59,7 @@ class BagRecorder(Node):
         self.writer = None
         self.bags = []
         self._subs = {}
+        self._kinds = {}            # topic -> (type name, latched)
         self._latched = {}          # topic -> (type, last message) to repeat in a new bag
         self._build = None
         self.skipped = set()
@@ -91,9 +92,18 @@ class BagRecorder(Node):
         if not msg.active or not msg.build_id or msg.build_id == self._build:
             return
         self._build = msg.build_id
+        # What is queued now was received before this plan: the end of the previous build
+        # (its last bead geometry, its layer record) belongs in the previous bag.
+        self._drain_all()
         self._close()
         self._open(os.path.join(self.p['bag_path'], msg.build_id))
         self.get_logger().info('recording build %s into %s' % (msg.build_id, self.bags[-1]))
+
+    def _drain_all(self) -> None:
+        for topic, (type_name, latched) in self._kinds.items():
+            if not latched:
+                for queued in drain(self._subs[topic], 100000):
+                    self._write(topic, type_name, queued, False)
 
     def _wanted(self, topic: str) -> bool:
         if topic in SKIP or '/_action/' in topic or topic.startswith('/_'):
@@ -116,6 +126,7 @@ class BagRecorder(Node):
                 continue
             profile = self._qos_for(topic)
             latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            self._kinds[topic] = (type_name, latched)
             self._subs[topic] = self.create_subscription(
                 cls, topic,
                 lambda data, t=topic, n=type_name, keep=latched: self._on_raw(t, n, data, keep),

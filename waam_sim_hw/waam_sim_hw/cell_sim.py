@@ -383,6 +383,11 @@ def main(args=None):
         status = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # SIGINT shuts the context down while a timer publishes (rclpy's RCLError, "the
+        # publisher's context is invalid"): the end of a run, not a failure of it
+        if rclpy.ok():
+            raise
     finally:
         if sim is not None:
             for node in sim.children + [sim]:
