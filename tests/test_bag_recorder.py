@@ -32,18 +32,25 @@ def _recorder(bag, domain, log, extra=()):
     return proc
 
 
-def _publish(domain, duration, rate=100.0):
-    """Publish numbered ProcessCommands (and one latched plan); return (stamp, msg) sent."""
+def _source(domain, command_qos, layer=0):
+    """A node publishing commands and the latched plan of build b1, once the recorder
+    subscribed to the commands: (context, node, command publisher, plan publisher)."""
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = Node('bag_source', context=ctx)
-    pub = node.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
+    pub = node.create_publisher(ProcessCommand, 'process_command', command_qos)
     plan = node.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
-    plan.publish(LayerPlan(build_id='b1', layer=3, s=[0.0, 0.11], active=True))
+    plan.publish(LayerPlan(build_id='b1', layer=layer, s=[0.0, 0.11], active=True))
     end = time.monotonic() + 20.0
     while pub.get_subscription_count() == 0 and time.monotonic() < end:
         time.sleep(0.02)
     assert pub.get_subscription_count() > 0, 'recorder never subscribed'
+    return ctx, node, pub, plan
+
+
+def _publish(domain, duration, rate=100.0):
+    """Publish numbered ProcessCommands (and one latched plan); return (stamp, msg) sent."""
+    ctx, node, pub, _ = _source(domain, qos.CONTROL, layer=3)
     sent = []
     t_end = time.monotonic() + duration
     i = 0
@@ -107,20 +114,11 @@ def test_split_by_build_keeps_a_backlog_in_the_bag_of_its_build(tmp_path):
     folder = tmp_path / 'bags'
     rec = _recorder(str(folder), domain, str(tmp_path / 'rec.log'),
                     ['-p', 'split_by_build:=true'])
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = Node('bag_source', context=ctx)
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    big = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    ctx, node, pub, plan = _source(domain, big)
     try:
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        big = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-        pub = node.create_publisher(ProcessCommand, 'process_command', big)
-        plan = node.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
-        plan.publish(LayerPlan(build_id='b1', layer=0, s=[0.0, 0.11], active=True))
-        end = time.monotonic() + 20.0
-        while pub.get_subscription_count() == 0 and time.monotonic() < end:
-            time.sleep(0.02)
-        assert pub.get_subscription_count() > 0, 'recorder never subscribed'
         time.sleep(0.5)
         n1 = 800                     # within the recorder's queue depth (1000)
         for i in range(n1):          # as fast as it goes: a backlog at the recorder
