@@ -2,7 +2,7 @@
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from waam_common.params import ParameterError
 
@@ -10,32 +10,38 @@ from waam_common.params import ParameterError
 def run_node(factory, args=None, executor_factory=None) -> int:
     """Create the node with `factory()`, spin it, and return the process exit status.
 
-    A ParameterError (bad YAML or command-line value) stops the node before it spins, with
-    the message on stderr and exit status 2.
+    A node that hosts others in its process lists them in a `children` attribute: they
+    are spun in the same executor and destroyed before it. A ParameterError (bad YAML or
+    command-line value) stops the node before it spins, with the message on stderr and
+    exit status 2.
     """
     rclpy.init(args=args)
     node = None
     try:
         node = factory()
+        nodes = [node] + list(getattr(node, 'children', ()))
         node.get_logger().info('ready')
-        if executor_factory is None:
+        if executor_factory is None and len(nodes) == 1:
             rclpy.spin(node)
         else:
-            executor = executor_factory()
-            executor.add_node(node)
+            executor = (executor_factory or SingleThreadedExecutor)()
+            for n in nodes:
+                executor.add_node(n)
             executor.spin()
     except ParameterError as err:
-        print('[ERROR] %s' % err, file=sys.stderr)
+        print('[ERROR] %s' % err, file=sys.stderr, flush=True)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
-        # A message taken while SIGINT shuts the context down fails to convert; only a
+        # SIGINT shuts the context down while a callback takes a message or a timer
+        # publishes (rclpy's RCLError, "the publisher's context is invalid"): only a
         # failure while the context is still up is a real error.
         if rclpy.ok():
             raise
     finally:
         if node is not None:
-            node.destroy_node()
+            for n in list(getattr(node, 'children', ())) + [node]:
+                n.destroy_node()
         rclpy.try_shutdown()
     return 0

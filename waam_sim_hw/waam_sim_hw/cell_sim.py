@@ -21,18 +21,16 @@ of the dwell it steps by `idle_clock_step` (never past the next layer start), si
 node on sim time handles every /clock message and nothing runs between layers.
 """
 import importlib
-import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import SetBool
 from waam_common import qos
+from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
 from waam_common.stamps import to_ns, to_stamp
 from waam_interfaces.msg import BeadGeometry, LayerPlan, ProcessCommand
@@ -368,32 +366,8 @@ class CellSim(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    sim = None
-    status = 0
-    try:
-        sim = CellSim()
-        executor = SingleThreadedExecutor()
-        for node in [sim] + sim.children:
-            executor.add_node(node)
-        sim.get_logger().info('ready')
-        executor.spin()
-    except ParameterError as err:
-        print('[ERROR] %s' % err, file=sys.stderr, flush=True)
-        status = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        # SIGINT shuts the context down while a timer publishes (rclpy's RCLError, "the
-        # publisher's context is invalid"): the end of a run, not a failure of it
-        if rclpy.ok():
-            raise
-    finally:
-        if sim is not None:
-            for node in sim.children + [sim]:
-                node.destroy_node()
-        rclpy.try_shutdown()
-    raise SystemExit(status)
+    # the simulator and the hardware nodes it hosts (self.children), in one executor
+    raise SystemExit(run_node(CellSim, args))
 
 
 if __name__ == '__main__':
