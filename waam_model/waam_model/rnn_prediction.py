@@ -116,7 +116,7 @@ class RnnPrediction(Node):
     def _on_command(self, msg: ProcessCommand) -> None:
         self._last_cmd = msg
         w = self._waiting
-        if w is not None and to_ns(msg.header.stamp) == to_ns(w.header.stamp) - self.period_ns:
+        if w is not None and self._closes(msg, w):
             self._waiting = None
             self._wait_timer.cancel()
             self._predict(w, True)
@@ -130,9 +130,11 @@ class RnnPrediction(Node):
     def _has_command_for(self, msg: WireFeedState) -> bool:
         for queued in drain(self._cmd_sub, 100):
             self._last_cmd = queued
-        cmd = self._last_cmd
-        return cmd is not None and \
-            to_ns(cmd.header.stamp) == to_ns(msg.header.stamp) - self.period_ns
+        return self._last_cmd is not None and self._closes(self._last_cmd, msg)
+
+    def _closes(self, cmd: ProcessCommand, boundary: WireFeedState) -> bool:
+        """`cmd` is the command of the period that `boundary` closes (stamped t_k - T)."""
+        return to_ns(cmd.header.stamp) == to_ns(boundary.header.stamp) - self.period_ns
 
     def on_boundary(self, msg: WireFeedState) -> None:
         if self._waiting is not None:   # a newer boundary: the old one waits no longer
