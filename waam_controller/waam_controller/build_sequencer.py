@@ -154,18 +154,19 @@ class BuildSequencer(Node):
             time.sleep(0.01)
         return predicate()
 
+    def _nodes_on(self, topic: str, publishers: bool = False) -> set:
+        """Names of the nodes the graph shows subscribing to (publishing on) `topic`."""
+        infos = (self.get_publishers_info_by_topic if publishers
+                 else self.get_subscriptions_info_by_topic)(topic)
+        return {i.node_name for i in infos}
+
     def _prediction_path_known(self) -> bool:
         """The graph holds the control path through the prediction node: boundaries in,
         predictions out to the controller. (The node creates these endpoints after it
         loaded its model or failed to: a node without a model needs no waiting for.)"""
-        def names(infos):
-            return {i.node_name for i in infos}
-        return ('rnn_prediction' in names(self.get_subscriptions_info_by_topic(
-                    'wire_feed_state'))
-                and 'rnn_prediction' in names(self.get_publishers_info_by_topic(
-                    'prediction'))
-                and 'geometry_controller' in names(self.get_subscriptions_info_by_topic(
-                    'prediction')))
+        return ('rnn_prediction' in self._nodes_on('wire_feed_state')
+                and 'rnn_prediction' in self._nodes_on('prediction', publishers=True)
+                and 'geometry_controller' in self._nodes_on('prediction'))
 
     def _wait_prediction_path(self, goal_handle) -> None:
         """Bounded wait before the first layer of a build that needs predictions: the
@@ -264,9 +265,8 @@ class BuildSequencer(Node):
             self.get_logger().info('build %s: resuming after layer %d from %s'
                                    % (build_id, first - 1, self.p['state_file']))
         self.get_logger().info('build %s: %d layers, strategy %s' % (build_id, n_layers, strategy))
-        if not self._wait(lambda: 'geometry_controller' in {
-                i.node_name for i in self.get_subscriptions_info_by_topic(
-                    self._plan_pub.topic_name)}, 10.0, goal_handle):
+        if not self._wait(lambda: 'geometry_controller' in self._nodes_on(
+                self._plan_pub.topic_name), 10.0, goal_handle):
             self.get_logger().warn('no geometry_controller listens to the layer plan yet')
         if strategy in ('rnn', 'rnn_adaptive'):
             self._wait_prediction_path(goal_handle)

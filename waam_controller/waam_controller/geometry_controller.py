@@ -210,9 +210,12 @@ class GeometryController(Node):
         if self._pending is not None and self._pending[0] == t_ns:
             self._tick()
 
-    def _on_deadline(self) -> None:
+    def _disarm(self) -> None:
         self._deadline.cancel()
         self._first_deadline.cancel()
+
+    def _on_deadline(self) -> None:
+        self._disarm()
         if self._pending is not None:
             self._tick()
 
@@ -220,8 +223,7 @@ class GeometryController(Node):
     def _tick(self) -> None:
         t_ns, k, u_prev = self._pending
         self._pending = None
-        self._deadline.cancel()
-        self._first_deadline.cancel()
+        self._disarm()
         plan = self.plan
         pred = self._predictions.get(t_ns)
         prediction, age, version = None, math.inf, 0
