@@ -13,9 +13,12 @@ RELIABLE_SENSOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
 CONTROL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
-# The same streams for a subscriber that must keep every sample for a record (the build
-# sequencer's per-layer statistics): CONTROL matching, a queue deep enough for a stalled
-# executor (depth 20 is 80 ms of wall time at 10 Hz and 25x real time).
+# The same streams where every sample goes into a record (the build sequencer's per-layer
+# statistics and the bag): CONTROL matching, depth 1000 on both ends. A subscriber needs
+# the queue for a stalled executor (depth 20 is 80 ms of wall time at 10 Hz and 25x real
+# time); the publisher needs the history for a reliable resend to a reader that fell
+# behind, since a sample pushed out of a KEEP_LAST writer's history is lost to any reader
+# that had not acknowledged it (one reader then records it and the other does not).
 CONTROL_RECORD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)

@@ -73,7 +73,7 @@ class ProfileProcessor(Node):
         self.gaps = 0
         self._last_ns = None         # stamp of the newest line of this layer
         self._warned = set()         # kinds reported in this layer
-        self._pub = self.create_publisher(BeadGeometry, 'bead_geometry', qos.CONTROL)
+        self._pub = self.create_publisher(BeadGeometry, 'bead_geometry', qos.CONTROL_RECORD)
         self._diag = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
         self.burst_limit = p['burst_limit']
         self._sub = self.create_subscription(

@@ -140,7 +140,7 @@ class CellSim(Node):
         self._clock_wall = 0.0
 
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK)
-        self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy', qos.CONTROL)
+        self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy', qos.CONTROL_RECORD)
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
         self.create_subscription(ProcessCommand, 'process_command', self._on_command,
                                  qos.CONTROL)

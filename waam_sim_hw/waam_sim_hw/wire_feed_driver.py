@@ -45,7 +45,7 @@ class WireFeedDriver(Node):
         self.arc_on = False
         self.layer = 0
         self.period_index = 0
-        self._pub = self.create_publisher(WireFeedState, 'wire_feed_state', qos.CONTROL)
+        self._pub = self.create_publisher(WireFeedState, 'wire_feed_state', qos.CONTROL_RECORD)
         self._diag = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
         self._reported = set()        # (kind, layer) already on diagnostics
         self.clipped_periods = 0
