@@ -154,9 +154,10 @@ def test_model_loop_response_tells_ringing_from_damping(models):
         model_loop_response('baseline', CFG, model)
 
 
-def test_tuned_parameter_folder_changes_only_the_regularisation(models):
-    """config/tuned/geometry_controller.yaml (for --params-dir) is the paper's file with
-    Lambda = 0.1 I, a valid configuration whose loop with the shipped RNN settles faster."""
+def test_tuned_parameter_folder_keeps_the_paper_table(models):
+    """config/tuned/geometry_controller.yaml (for --params-dir) is the paper's file with the
+    two settings its Table does not give, W = diag(1, 0.3) and a VPD band around u*: a valid
+    configuration whose loop with the shipped RNN settles faster and swings less."""
     from waam_controller.graph import config_path, read_node_params
     paper = read_node_params(config_path('waam_controller:geometry_controller.yaml'))
     tuned_path = config_path('waam_controller:geometry_controller.yaml',
@@ -165,10 +166,15 @@ def test_tuned_parameter_folder_changes_only_the_regularisation(models):
     assert tuned_path.endswith(os.path.join('tuned', 'geometry_controller.yaml'))
     tuned = read_node_params(tuned_path)
     assert set(tuned) == set(paper)
-    assert {k for k in paper if tuned[k] != paper[k]} == {'regularisation'}
-    assert tuned['regularisation'] == [0.1, 0.1] and paper['regularisation'] == [0.01, 0.1]
+    assert {k for k in paper if tuned[k] != paper[k]} == {'weights', 'vpd_band'}
+    assert tuned['weights'] == [1.0, 0.3] and paper['weights'] == [1.0, 1.0]
+    lo, hi = tuned['vpd_band']
+    u_star = paper['nominal_input']
+    assert lo < u_star[1] / u_star[0] < hi and paper['vpd_band'] == [0.0, 0.0]
     cfg = ControllerConfig.from_node_params(tuned).validate()
     model, _ = models
-    assert model_loop_response('rnn', cfg, model).settling_time < \
-        model_loop_response('rnn', ControllerConfig.from_node_params(paper).validate(),
-                            model).settling_time
+    tuned_loop = model_loop_response('rnn', cfg, model)
+    paper_loop = model_loop_response('rnn', ControllerConfig.from_node_params(paper).validate(),
+                                     model)
+    assert tuned_loop.settling_time < paper_loop.settling_time
+    assert tuned_loop.swing < 0.5 * paper_loop.swing
