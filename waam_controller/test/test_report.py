@@ -220,6 +220,13 @@ def test_hand_computed_sds(tmp_path, storage):
     assert [r['temperature_sd'] for r in rep['thermal_table']] == pytest.approx([7.5, 7.5])
     for entry in rep['builds']:
         assert entry['stats_check'] == {'checked': True, 'layers': 2, 'mismatches': []}
+        # by edge: all eight samples; 2 mm leaves 3..17 mm, heights [3, 1, 3, 1, 3, 3]
+        # (mean 7/3, squared deviations 16/3, / 6 -> SD sqrt(8/9)); 5 mm is the EX value
+        by_edge = {r['edge']: r['height_sd'] for r in entry['height_sd_by_edge']}
+        assert sorted(by_edge) == [0.0, 0.001, 0.002, 0.003, 0.005]
+        assert by_edge[0.0] == pytest.approx(entry['summary']['mean_height_sd'], rel=1e-9)
+        assert by_edge[0.002] == pytest.approx(math.sqrt(8.0 / 9.0) * 1.5e-4, rel=1e-9)
+        assert by_edge[0.005] == pytest.approx(1.5e-4, rel=1e-9)
         layer1 = entry['layers'][1]
         assert layer1['height_sd'] == pytest.approx(hand_sds(1)[0], rel=1e-9)
         assert layer1['fallback_count'] == 1

@@ -25,7 +25,9 @@ the messages, the Markdown and the figures count layers from 1 as the paper does
                         n_fallbacks, diagnostics {warnings, errors, by_source {name: n}},
                         notes [str], stats_source ('bead_geometry' | 'layer_record'),
                         stats_check {checked, layers, mismatches [{layer, field, recorded,
-                        recomputed}]}, summary (build_summary), layers [LayerStatistics]}]
+                        recomputed}]}, summary (build_summary), height_sd_by_edge [{edge,
+                        height_sd}] (layer-averaged height SD with `edge` m excluded at each
+                        end, for each of EDGE_STEPS), layers [LayerStatistics]}]
     sd_table          [{strategy, builds [build_id], layers, height_sd, width_sd,
                         height_sd_ex, width_sd_ex}]      (the paper's height/width SD Table)
     thermal_table     [{strategy, builds, layers, temperature_sd}]  (the thermal SD Table)
@@ -63,6 +65,7 @@ from waam_controller.report.bags import BagError, BuildData, find_bags, LayerDat
 
 MM = 1e3                          # mm per m (and mm/s per m/s)
 EDGE_EXCLUSION = 0.005            # m, excluded at each arc on/off end (the paper's 5 mm)
+EDGE_STEPS = (0.0, 0.001, 0.002, 0.003, 0.005)  # m, exclusions of the height-SD-by-edge table
 CONTROL_PERIOD = 0.1              # s, 10 Hz control
 U_STAR = (0.0075, 0.0635)         # m/s, the paper's nominal input u* = (v_T, v_W)
 CONSTANT_INPUT_STEPS = 200        # control periods of the constant-input run (20 s)
@@ -138,6 +141,28 @@ def _diagnostics(build: BuildData) -> dict:
             'by_source': by_source}
 
 
+def _height_sd_by_edge(build: BuildData) -> List[dict]:
+    """Layer-averaged height SD with each of `EDGE_STEPS` excluded at both ends (m).
+
+    Shows how much of the full SD the last millimetres of the wall ends carry (the arc-off
+    crater and the arc-on of the next layer at the same end), which no one-step controller
+    reaches: the torch has passed them before an input change is laid down.
+    """
+    rows = []
+    for edge in EDGE_STEPS:
+        vals = []
+        for ld in build.layers:
+            src = ld.geometry if build.has_geometry else ld.record
+            st = layer_statistics(ld.layer, ld.direction, ld.path_length, src['s'],
+                                  src['total_height'], src['width'], edge_exclusion=edge)
+            vals.append(st.height_sd if edge == 0.0 else st.height_sd_ex)
+        vals = np.asarray(vals, dtype=float)
+        finite = vals[np.isfinite(vals)]
+        rows.append({'edge': edge,
+                     'height_sd': float(finite.mean()) if finite.size else math.nan})
+    return rows
+
+
 def _build_entry(build: BuildData):
     stats = [recompute_layer(ld, build.has_geometry) for ld in build.layers]
     mismatches = [m for ld, st in zip(build.layers, stats) for m in _check(ld, st)] \
@@ -150,7 +175,8 @@ def _build_entry(build: BuildData):
         'stats_source': 'bead_geometry' if build.has_geometry else 'layer_record',
         'stats_check': {'checked': build.has_geometry, 'layers': len(stats),
                         'mismatches': mismatches},
-        'summary': build_summary(stats), 'layers': [st.as_dict() for st in stats]}
+        'summary': build_summary(stats), 'height_sd_by_edge': _height_sd_by_edge(build),
+        'layers': [st.as_dict() for st in stats]}
     return entry, stats
 
 
@@ -438,6 +464,16 @@ def sd_table_text(report: dict) -> str:
          + [str(r['layers']), ', '.join(r['builds'])] for r in report['sd_table']])
 
 
+def height_by_edge_text(report: dict) -> str:
+    """Layer-averaged height SD (mm) per build for each edge exclusion of `EDGE_STEPS`."""
+    builds = report['builds']
+    edges = [r['edge'] for r in builds[0]['height_sd_by_edge']] if builds else []
+    return format_table(
+        ['build', 'strategy'] + ['%g mm' % (e * MM) for e in edges],
+        [[e['build_id'], LABELS.get(e['strategy'], e['strategy'])]
+         + [_fmt(r['height_sd']) for r in e['height_sd_by_edge']] for e in builds])
+
+
 def _label(build_id: str, strategy: str, strategies: List[str]) -> str:
     name = LABELS.get(strategy, strategy)
     return name if strategies.count(strategy) == 1 else '%s (%s)' % (name, build_id)
@@ -616,6 +652,10 @@ def _markdown(report: dict, files: Dict[str, str]) -> str:
     lines += notes + ([''] if notes else []) + ['## Height and width standard deviation', '',
               'Layer-averaged SD of the wall height h(s) and the bead width w(s).', '',
               sd_table_text(report), '', '![SD per layer](%s)' % files['sd_per_layer'], '',
+              '### Height SD by edge exclusion', '',
+              'Layer-averaged height SD with the given length excluded at each end: the '
+              'difference between the columns is what the last millimetres of the wall '
+              'carry.', '', height_by_edge_text(report), '',
               '### Check against the recorded LayerStats', '']
     for e in report['builds']:
         chk = e['stats_check']
