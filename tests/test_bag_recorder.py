@@ -140,3 +140,38 @@ def test_split_by_build_keeps_a_backlog_in_the_bag_of_its_build(tmp_path):
     assert [m.period for m in b1 if m.layer == 1] == list(range(n1))
     assert {m.layer for m in b2} == {2}
     assert [m.period for m in b1 + b2 if m.layer == 2] == list(range(50))
+
+
+def test_split_by_build_puts_a_late_message_of_a_build_in_its_bag(tmp_path):
+    """A message stamped before the plan of build b2 that reaches the recorder after that
+    plan (a reliable sample resent after a loss) goes into b1's bag; one stamped after it,
+    and one without a stamp, into b2's."""
+    domain = next_domain_id()
+    folder = tmp_path / 'bags'
+    rec = _recorder(str(folder), domain, str(tmp_path / 'rec.log'),
+                    ['-p', 'split_by_build:=true', '-p', 'late_window:=3.0'])
+    ctx, node, pub, plan = _source(domain, qos.CONTROL_RECORD)
+
+    def cmd(period, sec):
+        m = ProcessCommand(layer=period, period=period, arc_on=True)
+        m.header.stamp.sec = sec
+        return m
+
+    try:
+        pub.publish(cmd(0, 100))
+        time.sleep(0.5)
+        b2 = LayerPlan(build_id='b2', layer=0, s=[0.0, 0.11], active=True)
+        b2.header.stamp.sec = 200
+        plan.publish(b2)
+        time.sleep(0.5)
+        pub.publish(cmd(1, 150))   # late: stamped before b2's plan
+        pub.publish(cmd(2, 250))   # b2's own
+        pub.publish(cmd(3, 0))     # no stamp: the current bag
+        time.sleep(1.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert rec.interrupt() == 0, rec.output()
+    b1 = [m.period for m in _read(str(folder / 'b1'))['/process_command']]
+    b2 = [m.period for m in _read(str(folder / 'b2'))['/process_command']]
+    assert (b1, b2) == ([0, 1], [2, 3])

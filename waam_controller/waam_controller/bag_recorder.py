@@ -13,6 +13,8 @@ are published before the middleware connects them to the recorder and are not in
 """
 import importlib
 import os
+import struct
+import time
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -39,7 +41,19 @@ PARAMS = [
           'state topics whose last message starts every new bag (split_by_build)'),
     Param('discovery_period', 0.5, 's (wall) between looks for new topics', 0.05, 60.0),
     Param('checkpoint_period', 1.0, 's (wall) between commits (sqlite3)', 0.05, 60.0),
+    Param('late_window', 5.0, 's (wall) after the plan of a new build during which a message '
+          'stamped before that plan still goes into the previous build\'s bag (split_by_build; '
+          'a reliable sample lost on the way is resent seconds later)', 0.0, 120.0),
 ]
+
+
+def header_stamp_ns(data: bytes):
+    """Stamp (ns) of a serialized message whose first field is a std_msgs/Header, read from
+    its CDR bytes (4-byte encapsulation, then int32 sec, uint32 nanosec); None if unreadable."""
+    if len(data) < 12 or data[1] not in (0, 1):
+        return None
+    sec, nsec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 def message_class(type_name: str):
@@ -58,6 +72,10 @@ class BagRecorder(Node):
         self.p = p
         self.writer = None
         self.bags = []
+        # the previous build's bag, kept open for late messages: (writer, cut ns, until)
+        self._previous = None
+        self.late_to_previous = 0
+        self._stamped = set()       # topics whose messages start with a std_msgs/Header
         self._subs = {}
         self._kinds = {}            # topic -> (type name, latched)
         self._latched = {}          # topic -> (type, last message) to repeat in a new bag
@@ -93,9 +111,18 @@ class BagRecorder(Node):
             return
         self._build = msg.build_id
         # What is queued now was received before this plan: the end of the previous build
-        # (its last bead geometry, its layer record) belongs in the previous bag.
+        # (its last bead geometry, its layer record) belongs in the previous bag. So does
+        # what is stamped before the plan and comes later (a sample resent after a loss):
+        # the previous bag stays open for `late_window` s for those.
         self._drain_all()
-        self._close()
+        self._close_previous()
+        if self.writer is not None and self.p['late_window'] > 0.0:
+            cut = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            cut = cut if cut > 0 else self.get_clock().now().nanoseconds
+            self._previous = (self.writer, cut, time.monotonic() + self.p['late_window'])
+            self.writer = None
+        else:
+            self._close()
         self._open(os.path.join(self.p['bag_path'], msg.build_id))
         self.get_logger().info('recording build %s into %s' % (msg.build_id, self.bags[-1]))
 
@@ -111,6 +138,7 @@ class BagRecorder(Node):
         return not self.only or topic in self.only or topic.lstrip('/') in self.only
 
     def _discover(self) -> None:
+        self._close_previous(due_only=True)
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in self.skipped or not self._wanted(topic):
                 continue
@@ -127,6 +155,9 @@ class BagRecorder(Node):
             profile = self._qos_for(topic)
             latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
             self._kinds[topic] = (type_name, latched)
+            fields = list(cls.get_fields_and_field_types().items())
+            if fields and fields[0] == ('header', 'std_msgs/Header'):
+                self._stamped.add(topic)
             self._subs[topic] = self.create_subscription(
                 cls, topic,
                 lambda data, t=topic, n=type_name, keep=latched: self._on_raw(t, n, data, keep),
@@ -175,10 +206,29 @@ class BagRecorder(Node):
     def _write(self, topic: str, type_name: str, data: bytes, latched: bool) -> None:
         if latched and topic in self.p['repeat_latched']:
             self._latched[topic] = (type_name, data)
+        if self._previous is not None and not latched and topic in self._stamped:
+            writer, cut, until = self._previous
+            stamp = header_stamp_ns(data)
+            if stamp is not None and 0 < stamp < cut:
+                writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
+                self.late_to_previous += 1
+                return
         if self.writer is not None:
             self.writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
 
+    def _close_previous(self, due_only: bool = False) -> None:
+        if self._previous is None or (due_only and time.monotonic() < self._previous[2]):
+            return
+        writer = self._previous[0]
+        self._previous = None
+        writer.close()
+        self.get_logger().info('bag closed: %d messages in %s (%d came after the next '
+                               "build's plan)" % (writer.count, writer.path,
+                                                  self.late_to_previous))
+        self.late_to_previous = 0
+
     def _close(self) -> None:
+        self._close_previous()
         if self.writer is not None:
             self.writer.close()
             self.get_logger().info('bag closed: %d messages in %s'
