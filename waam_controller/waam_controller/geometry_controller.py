@@ -106,7 +106,8 @@ class GeometryController(Node):
         self._model_seen = False
         self._announced = None          # the ModelInfo a prediction node announced
         self.u_start = np.array(self.config.u_nominal, dtype=float)
-        self._cmd_pub = self.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
+        self._cmd_pub = self.create_publisher(ProcessCommand, 'process_command',
+                                              qos.CONTROL_RECORD)
         self._step_pub = self.create_publisher(ControlStep, 'control_step', qos.CONTROL_RECORD)
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
         self.create_subscription(LayerPlan, 'layer_plan', self.on_plan, qos.LATCHED)

@@ -77,7 +77,7 @@ class RnnPrediction(Node):
         self.predictions = 0
         self.held_inputs = 0            # boundaries without the command of period k-1
         self._held_layer = None
-        self._pub = self.create_publisher(ModelPrediction, 'prediction', qos.CONTROL)
+        self._pub = self.create_publisher(ModelPrediction, 'prediction', qos.CONTROL_RECORD)
         self._cmd_sub = self.create_subscription(ProcessCommand, 'process_command',
                                                  self._on_command, qos.CONTROL)
         self.create_subscription(WireFeedState, 'wire_feed_state', self.on_boundary,
