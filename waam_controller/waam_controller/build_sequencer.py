@@ -135,9 +135,12 @@ class BuildSequencer(Node):
                 self._applied[msg.period - 1] = msg.applied
 
     def _on_temp(self, msg):
-        if self._recording and self.arc is not None and self.arc.arc_on:
+        # kept with its stamp and assigned to the layer by it in _record: whether the
+        # arc_state "on" (another topic, not ordered against this one) has been taken yet
+        # must not decide whether a sample counts
+        if self._recording:
             with self._lock:
-                self._temps.append(msg.temperature)
+                self._temps.append((to_ns(msg.header.stamp), msg.temperature))
 
     # --- helpers ------------------------------------------------------------------------
     def now(self) -> float:
@@ -328,7 +331,8 @@ class BuildSequencer(Node):
             self._wait(lambda: self._geometry_ns >= int(round(t_off * 1e9)) - 1000,
                        p['last_geometry_wait'])
             self._recording = False
-            record, st = self._record(i, direction, length, strategy)
+            record, st = self._record(i, direction, length, strategy,
+                                      (int(round(start_time * 1e9)), int(round(t_off * 1e9))))
             record.build_id = build_id
             self._record_pub.publish(record)
             stats.append(st)
@@ -400,12 +404,14 @@ class BuildSequencer(Node):
         finally:
             self._pause(False)
 
-    def _record(self, layer, direction, length, strategy):
+    def _record(self, layer, direction, length, strategy, window):
+        """LayerRecord and statistics of the layer; `window` (ns, ns): its start time and
+        its end (torch at the path end), the stamps of the temperature samples it takes."""
         with self._lock:
             geoms = sorted((g for g in self._geometry if g.valid), key=lambda g: g.s)
             steps = [self._steps[k] for k in sorted(self._steps)]
             applied = dict(self._applied)
-            temps = list(self._temps)
+            temps = [v for stamp, v in self._temps if window[0] <= stamp <= window[1]]
         end = length if direction > 0 else 0.0
         s_end = np.array([st.s for st in steps[1:]] + [end]) if steps else np.empty(0)
         gs = np.array([g.s for g in geoms])
