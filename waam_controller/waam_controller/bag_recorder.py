@@ -24,6 +24,7 @@ from waam_common import qos
 from waam_common.bag_types import waam_typestore
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
+from waam_common.stamps import to_ns
 from waam_common.take import drain
 from waam_interfaces.msg import LayerPlan
 
@@ -117,7 +118,7 @@ class BagRecorder(Node):
         self._drain_all()
         self._close_previous()
         if self.writer is not None and self.p['late_window'] > 0.0:
-            cut = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            cut = to_ns(msg.header.stamp)
             cut = cut if cut > 0 else self.get_clock().now().nanoseconds
             self._previous = (self.writer, cut, time.monotonic() + self.p['late_window'])
             self.writer = None
@@ -207,7 +208,7 @@ class BagRecorder(Node):
         if latched and topic in self.p['repeat_latched']:
             self._latched[topic] = (type_name, data)
         if self._previous is not None and not latched and topic in self._stamped:
-            writer, cut, until = self._previous
+            writer, cut, _ = self._previous
             stamp = header_stamp_ns(data)
             if stamp is not None and 0 < stamp < cut:
                 writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)

@@ -25,7 +25,7 @@ from std_srvs.srv import SetBool
 from waam_common import qos
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param
-from waam_common.stamps import to_ns
+from waam_common.stamps import sec_to_ns, to_ns
 from waam_common.take import drain
 from waam_interfaces.action import BuildPart
 from waam_interfaces.msg import (ArcState, BeadGeometry, ControlStep, LayerPlan, LayerRecord,
@@ -328,11 +328,11 @@ class BuildSequencer(Node):
             # geometry of the period that ends the run-out, or, when the scanner reports
             # nothing more (a dark or dead scanner), `last_geometry_wait` s of wall time.
             self._wait(lambda: self.now() >= t_off + min(1.0, dwell), p['layer_timeout'])
-            self._wait(lambda: self._geometry_ns >= int(round(t_off * 1e9)) - 1000,
+            self._wait(lambda: self._geometry_ns >= sec_to_ns(t_off) - 1000,
                        p['last_geometry_wait'])
             self._recording = False
             record, st = self._record(i, direction, length, strategy,
-                                      (int(round(start_time * 1e9)), int(round(t_off * 1e9))))
+                                      (sec_to_ns(start_time), sec_to_ns(t_off)))
             record.build_id = build_id
             self._record_pub.publish(record)
             stats.append(st)

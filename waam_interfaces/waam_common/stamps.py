@@ -7,9 +7,14 @@ def to_sec(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def sec_to_ns(seconds: float) -> int:
+    """Seconds -> integer nanoseconds (rounded)."""
+    return int(round(seconds * 1e9))
+
+
 def to_stamp(seconds: float) -> Time:
     """Seconds -> builtin_interfaces/Time (rounded to the nanosecond)."""
-    ns = int(round(seconds * 1e9))
+    ns = sec_to_ns(seconds)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 

@@ -32,7 +32,7 @@ from std_srvs.srv import SetBool
 from waam_common import qos
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
-from waam_common.stamps import to_ns, to_stamp
+from waam_common.stamps import sec_to_ns, to_ns, to_stamp
 from waam_interfaces.msg import BeadGeometry, LayerPlan, ProcessCommand
 from waam_scanner.line_scanner import LineScanner
 
@@ -104,7 +104,7 @@ class CellSim(Node):
         self.rtf = p['real_time_factor']
         self.lockstep = p['lockstep']
         self.timeout = p['lockstep_timeout']
-        self.hold_after_ns = int(round(p['hold_after_layer'] * 1e9))
+        self.hold_after_ns = sec_to_ns(p['hold_after_layer'])
         self.wait_processing = p['wait_for_processing']
         self._geometry_ns = -1          # newest bead geometry stamp seen
         self._scanned = set()           # periods of this layer whose lines were published
@@ -140,7 +140,8 @@ class CellSim(Node):
         self._clock_wall = 0.0
 
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', qos.CLOCK)
-        self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy', qos.CONTROL_RECORD)
+        self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy',
+                                               qos.CONTROL_RECORD)
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
         self.create_subscription(ProcessCommand, 'process_command', self._on_command,
                                  qos.CONTROL)
@@ -182,7 +183,7 @@ class CellSim(Node):
                                  joints=False)  # the period's joint state is out already
         if msg.active:
             self.plant.start_layer(msg.layer, 1 if msg.direction >= 0 else -1)
-            start = int(round(msg.start_time * 1e9))
+            start = sec_to_ns(msg.start_time)
             self._hold_ns = start if start > self.k * self.period_ns else None
         else:
             self._hold_ns = None

@@ -150,16 +150,15 @@ def _height_sd_by_edge(build: BuildData) -> List[dict]:
     """
     rows = []
     for edge in EDGE_STEPS:
-        vals = []
+        stats = []
         for ld in build.layers:
             src = ld.geometry if build.has_geometry else ld.record
-            st = layer_statistics(ld.layer, ld.direction, ld.path_length, src['s'],
-                                  src['total_height'], src['width'], edge_exclusion=edge)
-            vals.append(st.height_sd if edge == 0.0 else st.height_sd_ex)
-        vals = np.asarray(vals, dtype=float)
-        finite = vals[np.isfinite(vals)]
-        rows.append({'edge': edge,
-                     'height_sd': float(finite.mean()) if finite.size else math.nan})
+            stats.append(layer_statistics(ld.layer, ld.direction, ld.path_length, src['s'],
+                                          src['total_height'], src['width'],
+                                          edge_exclusion=edge))
+        summary = build_summary(stats)
+        key = 'mean_height_sd' if edge == 0.0 else 'mean_height_sd_ex'
+        rows.append({'edge': edge, 'height_sd': summary[key]})
     return rows
 
 
