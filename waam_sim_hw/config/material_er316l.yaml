@@ -58,6 +58,8 @@ hot_start_gain: 0.15             # extra melt-off at arc on, relative [0, 3]
 hot_start_time_s: 1.0            # decay time of the extra melt-off [0.01, 10]
 ignition_area_m2: 1.1e-05        # pool cross-section formed at ignition [0, 0.0001]
 ignition_superheat_c: 700.0      # pool temperature above the wall at ignition [0, 3000]
+start_deposit_m3: 3.2e-09        # wire melted at arc on (stick-out), laid at the start [0, 1e-07]
+start_deposit_length_m: 0.0025   # length over which the start deposit is laid [0.0001, 0.05]
 crater_length_m: 0.005           # length of the arc-off crater [0, 0.05]
 crater_depth: 0.5                # relative height loss at the arc-off point [0, 1]
 

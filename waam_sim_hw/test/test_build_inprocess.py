@@ -64,7 +64,10 @@ def test_constant_input_wall_curves_ends_lower_and_wider(baseline):
     h = baseline.height_maps[-1]
     w = baseline.layer_width_maps[-1]
     mid = region(s, 0.040, 0.070)
-    ends = region(s, 0.0, 0.010) | region(s, 0.100, 0.110)
+    # the hotter ends (heat accumulates where the wall loses less) lay a lower, wider
+    # bead over 10-25 mm from each end; the outermost millimetres are the arc-on and
+    # arc-off transients, which balance out back and forth
+    ends = region(s, 0.010, 0.025) | region(s, 0.085, 0.100)
     shoulders = region(s, 0.003, 0.015) | region(s, 0.095, 0.107)
     print('\nafter 25 layers: h ends %.2f mm, middle %.2f mm; w shoulders %.2f, middle %.2f'
           % (1e3 * h[ends].mean(), 1e3 * h[mid].mean(), 1e3 * w[shoulders].mean(),

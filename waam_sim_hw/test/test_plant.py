@@ -223,8 +223,10 @@ def test_layer_volume_ledger_closes_and_matches_the_wire_fed():
         balance = (vol['melted_m3'] + vol['ignition_m3'] - vol['runoff_m3']
                    - vol['overflow_m3'])
         assert vol['deposited_m3'] == pytest.approx(balance, rel=1e-9)
-        # hump and crater almost balance: the whole layer holds the wire fed
-        assert in_map == pytest.approx(fill * eta * vol['wire_m3'], rel=0.01)
+        # hump and crater almost balance: the whole layer holds the wire fed while the
+        # arc burned and the stick-out melted at arc on (the start deposit)
+        held = eta * vol['wire_m3'] + plant.params.start_deposit_m3
+        assert in_map == pytest.approx(fill * held, rel=0.01)
         assert vol['overflow_m3'] == 0.0
 
 
@@ -386,10 +388,13 @@ def test_arc_start_hump_and_arc_end_crater(quiet_build):
         rec = res.layers[i]
         dh = res.layer_height_maps[i]
         steady = mid_mean(s, dh)
-        start = (s < 0.010) if rec.direction > 0 else (s > 0.100)
+        d_start = s if rec.direction > 0 else s[-1] - s      # distance from arc on
+        start_point = d_start < 0.0006
+        hump = (d_start > 0.003) & (d_start < 0.010)
         end = (s > 0.109) if rec.direction > 0 else (s < 0.001)
-        hump = dh[start].max() / steady - 1.0
-        assert 0.12 < hump < 0.35, hump
+        # the start deposit at the arc-on point, then the hot-start hump, then the crater
+        assert 1.3 < dh[start_point].mean() / steady < 1.8, dh[start_point].mean() / steady
+        assert 0.08 < dh[hump].max() / steady - 1.0 < 0.35, dh[hump].max() / steady
         assert dh[end].mean() < 0.7 * steady
         # the hump is over after a few seconds of arc time
         t = rec.t
@@ -397,6 +402,47 @@ def test_arc_start_hump_and_arc_end_crater(quiet_build):
         assert abs(np.median(rec.dh[later]) / steady - 1.0) < 0.08
         early = t < 1.0
         assert rec.dh[early].max() > 1.1 * steady
+
+
+def test_back_and_forth_at_constant_input_balances_the_wall_ends():
+    # the paper: the large deposit at arc on and the sharp drop at arc off balance out
+    # with back and forth printing; after 25 layers at u* the outermost millimetre at each
+    # end stands within 2 mm of the wall's body (40 mm high), not a cliff below it
+    plant = ThinWallPlant()
+    res = run_open_loop_build(plant, SimRobot(), n_layers=25, seed=0)
+    s, h = res.s_grid, res.height_maps[-1]
+    body = float(np.median(h[(s > 0.020) & (s < 0.090)]))
+    for tip in (s <= 0.001, s >= s[-1] - 0.001):
+        assert abs(h[tip].mean() - body) < 0.002, (h[tip].mean(), body)
+    # without the start deposit the ends fall well below the body
+    plant = ThinWallPlant(dataclasses.replace(PlantParams(), start_deposit_m3=0.0))
+    res = run_open_loop_build(plant, SimRobot(), n_layers=25, seed=0)
+    h = res.height_maps[-1]
+    assert h[s <= 0.001].mean() < body - 0.004
+
+
+def test_the_bead_is_laid_along_the_whole_path_the_torch_travelled():
+    # a caller whose torch got further than torch_speed * dt (accelerating, or a lagging
+    # speed reading) leaves no cell without deposit, and the mass stays where it was
+    maps = []
+    for said in (8.0 * V_T, V_T):       # the true speed, then one 8 times too low
+        plant = quiet_plant(start_deposit_m3=0.0)
+        plant.start_layer(0, 1)
+        s = 0.0
+        while s < 0.030:
+            plant.step(0.02, s, said, V_W, True)
+            s += 8.0 * V_T * 0.02
+        plant.end_layer()
+        maps.append(plant.layer_height_maps()[0])
+    x = plant.height_map()[0]
+    passed = (x > 0.002) & (x < 0.028)
+    assert np.all(maps[1][passed] > 0.0)
+    np.testing.assert_allclose(maps[1][passed], maps[0][passed], rtol=0.1)
+    # the first cell, a half cell at the wall end, holds as much bead as its neighbours
+    plant = quiet_plant(start_deposit_m3=0.0)
+    res = run_open_loop_build(plant, SimRobot(), n_layers=1)   # the robot accelerates
+    dh = res.layer_height_maps[0]
+    assert dh[0] > 0.9 * dh[1:4].mean(), (dh[0], dh[1:4])
 
 
 # --- noise and determinism --------------------------------------------------------------

@@ -279,8 +279,11 @@ class CellSim(Node):
             for j in range(1, self.substeps + 1):
                 stamp = to_stamp(t0 + j * self.dt)
                 if self.power.arc_on:
+                    # the plant takes the torch where the sub-step starts (and lays what
+                    # the torch travelled beyond it in the next one)
+                    s0, v0 = robot.s, robot.speed
                     self.robot.advance(self.dt)
-                    self.plant.step(self.dt, robot.s, robot.speed, v_w, True)
+                    self.plant.step(self.dt, s0, v0, v_w, True)
                     if self.robot.in_runout:
                         # The robot program ends the arc at the path end.
                         self.power.arc_off('path end')

@@ -41,14 +41,18 @@ Model (all constants in `PlantParams`):
   follows the band temperature at the torch with the lag `pool_time_constant_s`.
 * Bead. w = `ref_width_m` * (A / A_ref) ** a * ((T_pool - T_amb) / (T_pool,ref - T_amb))
   ** b: a hotter pool spreads wider. The layer height follows from the thin-wall
-  rectangle: dh * w = `rectangle_fill` * A. The deposit is laid cell by cell where the
-  torch passes.
+  rectangle: dh * w = `rectangle_fill` * A. The deposit is laid cell by cell along the
+  whole path the torch travels (each step starts where the last one ended).
 * Arc start and end. At arc on the pool forms with `ignition_area_m2` and a temperature
-  `ignition_superheat_c` above the wall, and the wire melts off faster for a while
-  (`hot_start_gain`, `hot_start_time_s`: stick-out burn-off and start program): a hump of
-  about +20 % over the first 1-2 s. At arc off the molten pool runs off, and over the last
+  `ignition_superheat_c` above the wall, the wire melted at ignition (stick-out,
+  `start_deposit_m3`) is laid at the start, falling as (1 - d / l) ** 2 over the first
+  `start_deposit_length_m`, and the wire melts off faster for a while (`hot_start_gain`,
+  `hot_start_time_s`: start program): about +50 % at the arc-on point and a hump of about
+  +20 % over the first 1-2 s. At arc off the molten pool runs off, and over the last
   `crater_length_m` behind the arc-off point the height falls sharply (crater,
-  `crater_depth` at the arc-off point).
+  `crater_depth` at the arc-off point). With back and forth layers at constant input
+  the two balance at the wall ends, as the paper reports (its section
+  'Model and Controller Characteristics').
 * Noise. Smooth multiplicative AR(1) fluctuations along s of the width (volume conserved,
   so dh moves the other way) and of the melt rate, drawn from `numpy.random.Generator`
   seeded by `reset(seed)`.
@@ -189,11 +193,16 @@ class ThinWallPlant:
     def step(self, dt: float, s: float, torch_speed: float, wire_feed_rate: float,
              arc_on: bool) -> None:
         """
-        Advance `dt` seconds with the torch at path position `s` [m].
+        Advance `dt` seconds with the torch at path position `s` [m] at the step's start.
 
         The torch moves at `torch_speed` [m/s, >= 0] along the layer direction, the wire is
         fed at `wire_feed_rate` [m/s]; with `arc_on` False nothing is deposited and the wall
         only cools. A step is split into sub-steps of at most `max_substep` seconds.
+
+        While the arc burns the bead is laid along the whole path the torch travelled: a
+        step starts where the previous one ended, so travel that `torch_speed` * dt did not
+        cover (the torch accelerating within a step) is laid in the next step, and no cell
+        is skipped. The step ends at `s` + `torch_speed` * dt.
         """
         if not (math.isfinite(dt) and math.isfinite(s) and math.isfinite(torch_speed)
                 and math.isfinite(wire_feed_rate)):
@@ -204,15 +213,21 @@ class ThinWallPlant:
         if arc_on and not self._open:
             raise RuntimeError('arc on outside a layer: call start_layer() first')
         x = min(max(s * _MM, 0.0), self._L)
+        v = max(torch_speed, 0.0) * _MM
         if arc_on and not self._arc:
             self._ignite(x)
         elif self._arc and not arc_on:
             self._extinguish(x)
+        elif arc_on and self._direction * (x - self._s_torch) > 0.0:
+            # the torch got further than the last step laid: lay that travel now
+            x_end = min(max(x + self._direction * v * dt, 0.0), self._L)
+            x = self._s_torch
+            if dt > 0.0:
+                v = abs(x_end - x) / dt
         if dt == 0.0:
             return
         n = int(math.ceil(dt / min(self.max_substep, self._h_stable) - 1e-9))
         h = dt / n
-        v = max(torch_speed, 0.0) * _MM
         if arc_on:
             vw = max(wire_feed_rate, 0.0) * _MM
             p = self.params
@@ -438,6 +453,7 @@ class ThinWallPlant:
         p = self.params
         self._arc = True
         self._t_on = 0.0
+        self._d_on = 0.0
         self._ap = p.ignition_area_m2 * _MM ** 2
         self._ledger['ignition'] += self._lp * self._ap
         self._theta = self._temp_at(x) + p.ignition_superheat_c
@@ -476,10 +492,20 @@ class ThinWallPlant:
         self._ledger['melted'] += q * h
         lp, ap = self._lp, self._ap
         dist = abs(x1 - x0)
+        # the start deposit: laid with the bead over the first start_deposit_length,
+        # (1 - d / l) ** 2 along the distance d from the arc-on point
+        blob = 0.0
+        lb = p.start_deposit_length_m * _MM
+        if p.start_deposit_m3 > 0.0 and self._d_on < lb and dist > 0.0:
+            d1 = min(self._d_on + dist, lb)
+            blob = p.start_deposit_m3 * _MM ** 3 * (
+                (1.0 - self._d_on / lb) ** 3 - (1.0 - d1 / lb) ** 3)
+            self._ledger['ignition'] += blob
+        self._d_on += dist
         if dist > 0.0:
             a_in = q * h / dist
             a_new = a_in + (ap - a_in) * math.exp(-dist / lp)
-            vol = q * h - lp * (a_new - ap)
+            vol = q * h - lp * (a_new - ap) + blob
         else:
             a_new = ap + q * h / lp
             vol = 0.0
@@ -494,7 +520,8 @@ class ThinWallPlant:
         self._theta += (self._temp_at(x0) - self._theta) * self._theta_gain
         if vol > 0.0:
             phi = max(self._theta - self._ta, 1.0) / self._phi_ref
-            width = (p.ref_width_m * _MM * (vol / dist / self._a_ref) ** p.width_area_exponent
+            width = (p.ref_width_m * _MM * (max(vol - blob, 1e-9) / dist / self._a_ref)
+                     ** p.width_area_exponent
                      * phi ** p.width_temperature_exponent * (1.0 + self._n_w))
             width = min(max(width, p.min_width_m * _MM), p.max_width_m * _MM)
             self._lay(x0, x1, vol, width)

@@ -96,6 +96,10 @@ class PlantParams:
     ignition_area_m2: float = _p(1.1e-5, 0.0, 1e-4, 'pool cross-section formed at ignition')
     ignition_superheat_c: float = _p(700.0, 0.0, 3000.0,
                                      'pool temperature above the wall at ignition')
+    start_deposit_m3: float = _p(3.2e-9, 0.0, 1e-7,
+                                 'wire melted at arc on (stick-out), laid at the start')
+    start_deposit_length_m: float = _p(0.0025, 1e-4, 0.05,
+                                       'length over which the start deposit is laid')
     crater_length_m: float = _p(0.005, 0.0, 0.05, 'length of the arc-off crater')
     crater_depth: float = _p(0.5, 0.0, 1.0, 'relative height loss at the arc-off point')
     # --- process noise ------------------------------------------------------------------
