@@ -11,8 +11,9 @@ into that file unchanged:
 A 25-layer build takes 1-3 s (rnn_adaptive: 15-30 s, it fine-tunes after every layer).
 For the model strategies it also prints how the controller settles against its own model
 alone with a constant target (`core.closed_loop.model_loop_response`): with the paper's
-regularisation the shipped RNN rings for about 15 s, with 0.1 on v_T it settles in 4 s,
-with the width weighted 0.3 (config/tuned) in about 5 s.
+regularisation the shipped RNN settles in about 5 s and overshoots (crossing its final v_T
+4 times), with 0.1 on v_T it settles in 0.2 s, with the width weighted 0.3 (config/tuned)
+in about 5 s without crossing it.
 The graph (`waam experiment`) remains the reference: it adds the scanner, the feeder's
 quantisation and the timing of the real node graph.
 """
