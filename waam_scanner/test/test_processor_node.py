@@ -1,6 +1,7 @@
 """The profile processing node, fed synthetic laser lines of known height and width by a
 fake scanner on its real topic."""
 import math
+import time
 
 import numpy as np
 import pytest
@@ -17,9 +18,21 @@ PARAMS = ScannerParams()
 Y = lateral_grid(PARAMS)
 
 
+_T0 = [0.0]
+
+
+@pytest.fixture(autouse=True)
+def _stamp_base():
+    """Stamp the lines on a whole second 2 s ahead of the node's (wall) clock: the node
+    publishes a period's geometry `flush_delay` after the period ends by its clock, so
+    lines stamped in its past let the flush timer cut a period that is still arriving.
+    1 ms past the second keeps every line clear of a period boundary in float seconds."""
+    _T0[0] = float(int(time.time()) + 2) + 0.001
+
+
 def _line(t, layer, s, top, width, prev, rng, z=None, y=None):
     m = LineProfile()
-    m.header.stamp = to_stamp(t)
+    m.header.stamp = to_stamp(_T0[0] + t)
     m.layer, m.direction, m.s, m.torch_s = layer, 1, s, s + 0.015
     if z is None:
         _, z = render_profile(top, width, prev, PARAMS, rng)
