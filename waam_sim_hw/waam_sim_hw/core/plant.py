@@ -143,6 +143,8 @@ class ThinWallPlant:
         self._a_ref = self._q_per_vw * p.ref_wire_feed_m_s / p.ref_torch_speed_m_s  # mm^2
         self._phi_ref = p.ref_pool_temperature_c - p.ambient_c
         self._lp = p.pool_length_m * _MM
+        self._l_start = p.start_deposit_length_m * _MM                    # mm
+        self._v_start = p.start_deposit_m3 * _MM ** 3                      # mm^3
         self._a_max = p.max_area_m2 * _MM ** 2
 
     # --- protocol -----------------------------------------------------------------------
@@ -495,13 +497,12 @@ class ThinWallPlant:
         # the start deposit: laid with the bead over the first start_deposit_length,
         # (1 - d / l) ** 2 along the distance d from the arc-on point
         blob = 0.0
-        lb = p.start_deposit_length_m * _MM
-        if p.start_deposit_m3 > 0.0 and self._d_on < lb and dist > 0.0:
+        lb = self._l_start
+        if self._d_on < lb and dist > 0.0 and self._v_start > 0.0:
             d1 = min(self._d_on + dist, lb)
-            blob = p.start_deposit_m3 * _MM ** 3 * (
-                (1.0 - self._d_on / lb) ** 3 - (1.0 - d1 / lb) ** 3)
+            blob = self._v_start * ((1.0 - self._d_on / lb) ** 3 - (1.0 - d1 / lb) ** 3)
             self._ledger['ignition'] += blob
-        self._d_on += dist
+            self._d_on += dist
         if dist > 0.0:
             a_in = q * h / dist
             a_new = a_in + (ap - a_in) * math.exp(-dist / lp)
