@@ -34,7 +34,9 @@ def _recorder(bag, domain, log, extra=()):
 
 def _source(domain, command_qos, layer=0):
     """A node publishing commands and the latched plan of build b1, once the recorder
-    subscribed to the commands: (context, node, command publisher, plan publisher)."""
+    subscribed to the commands and to the plan (with split_by_build a command that
+    arrives before the first plan has no bag): (context, node, command publisher, plan
+    publisher)."""
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = Node('bag_source', context=ctx)
@@ -42,9 +44,11 @@ def _source(domain, command_qos, layer=0):
     plan = node.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
     plan.publish(LayerPlan(build_id='b1', layer=layer, s=[0.0, 0.11], active=True))
     end = time.monotonic() + 20.0
-    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+    while ((pub.get_subscription_count() == 0 or plan.get_subscription_count() == 0)
+           and time.monotonic() < end):
         time.sleep(0.02)
     assert pub.get_subscription_count() > 0, 'recorder never subscribed'
+    assert plan.get_subscription_count() > 0, 'recorder never subscribed to the plan'
     return ctx, node, pub, plan
 
 
@@ -158,6 +162,10 @@ def test_split_by_build_puts_a_late_message_of_a_build_in_its_bag(tmp_path):
         return m
 
     try:
+        end = time.monotonic() + 20.0          # b1's bag is open once its plan arrived
+        while not (folder / 'b1').exists() and time.monotonic() < end:
+            time.sleep(0.02)
+        assert (folder / 'b1').exists(), rec.output()
         pub.publish(cmd(0, 100))
         time.sleep(0.5)
         b2 = LayerPlan(build_id='b2', layer=0, s=[0.0, 0.11], active=True)
