@@ -216,6 +216,8 @@ def test_hand_computed_sds(tmp_path, storage):
         got = [row[k] for k in ('height_sd', 'width_sd', 'height_sd_ex', 'width_sd_ex')]
         assert got == pytest.approx(mean, rel=1e-9)
         assert row['layers'] == 2
+        # the width pattern averages out: every layer's mean width is w* = 5.2 mm
+        assert [row['mean_width'], row['last_width']] == pytest.approx([0.0052] * 2, rel=1e-9)
     assert rows['baseline']['height_sd_ex'] == pytest.approx(1.5e-4, rel=1e-9)
     assert [r['temperature_sd'] for r in rep['thermal_table']] == pytest.approx([7.5, 7.5])
     for entry in rep['builds']:
@@ -369,3 +371,17 @@ def test_cli(tmp_path, bags, capsys):
                               '--model', str(tmp_path / 'nomodel.pt')])
     assert args.func(args) == 1
     assert 'nomodel' in capsys.readouterr().err
+
+
+def test_build_summary_reports_the_width_level_the_sds_miss():
+    """Three layers of uniform width 5.2, 6.0 and 7.8 mm: every width SD is 0, the mean
+    width is 6.333 mm and the last layer's 7.8 mm."""
+    from waam_controller.core.stats import build_summary, layer_statistics
+    s = np.linspace(0.0, L, 21)
+    layers = [layer_statistics(i, 1, L, s, np.full(s.size, 0.002 * (i + 1)),
+                               np.full(s.size, w)) for i, w in enumerate((0.0052, 0.006, 0.0078))]
+    out = build_summary(layers)
+    assert out['mean_width_sd'] < 1e-15 and out['layers'] == 3
+    assert out['mean_width'] == pytest.approx(0.019 / 3, rel=1e-12)
+    assert out['last_width'] == pytest.approx(0.0078, rel=1e-12)
+    assert math.isnan(build_summary([])['last_width'])

@@ -1029,7 +1029,9 @@ def bench_training(b: Bench) -> dict:
         for _ in range(repeats):
             r = finetune(base, [layer], lam=p['regularisation'], epochs=p['epochs'],
                          lr=p['learning_rate'], holdout_frac=p['holdout_fraction'],
-                         seed=p['seed'], max_seconds=p['max_seconds'])
+                         seed=p['seed'], max_seconds=p['max_seconds'],
+                         scope=p.get('scope', 'all'),
+                         max_sensitivity_ratio=p.get('max_sensitivity_ratio', 0.0))
             secs.append(r.seconds)
             done.append(len(r.loss))
             acc.append(bool(r.accepted))
@@ -1037,8 +1039,9 @@ def bench_training(b: Bench) -> dict:
         torch.set_num_threads(threads)
     ok = max(secs) < FINETUNE_TARGET and min(done) == int(p['epochs'])
     out['finetune'] = {
-        'params': {k: p[k] for k in ('regularisation', 'epochs', 'learning_rate',
-                                     'holdout_fraction', 'max_seconds', 'seed', 'threads')
+        'params': {k: p[k] for k in ('scope', 'regularisation', 'epochs', 'learning_rate',
+                                     'holdout_fraction', 'max_seconds', 'max_sensitivity_ratio',
+                                     'seed', 'threads')
                    if k in p},
         'samples': len(layer), 'layer': list(layer.key), 'repeats': repeats, 'seconds': secs,
         'median_s': float(np.median(secs)), 'max_s': max(secs), 'epochs_done': done,

@@ -133,3 +133,93 @@ def test_accepted_update_round_trips_as_new_version(tmp_path, pretrained, drifte
     y_a = OnlinePredictor.from_model(m2).simulate(u)
     y_b = OnlinePredictor.from_model(res.model_new).simulate(u)
     assert np.array_equal(y_a, y_b)
+
+
+def test_median_sensitivity_is_the_one_step_input_jacobian(pretrained, drifted_layer):
+    """The median over the layer of d yhat_k / d u_k at fixed state, against finite
+    differences of the free-running model (a change of u_k alone changes yhat_k by J_k du)."""
+    from waam_model.core import OnlinePredictor
+    from waam_model.core.finetune import median_sensitivity
+    u = drifted_layer[0].u
+    pred = OnlinePredictor.from_model(pretrained)
+    y0 = pred.simulate(u)
+    eps = 1e-6
+    fd = np.empty((len(u), 2, 2))
+    for j in range(2):
+        for k in range(len(u)):
+            up = u.copy()
+            up[k, j] += eps
+            # only step k: the state after k is not looked at
+            pred.reset()
+            for i in range(k):
+                pred.advance(up[i])
+            fd[k, :, j] = (pred.predict(up[k])[0] - y0[k]) / eps
+    got = median_sensitivity(pretrained, drifted_layer)
+    assert got.shape == (2, 2)
+    np.testing.assert_allclose(got, np.median(fd, axis=0), rtol=1e-3, atol=1e-9)
+    assert np.all(np.abs(got) > 0)
+
+
+def test_sensitivity_violations_sign_and_factor():
+    from waam_model.core.finetune import sensitivity_violations
+    ref = np.array([[-0.02, 0.003], [-0.03, 0.005]])
+    assert sensitivity_violations(ref, ref, 2.0) == []
+    assert sensitivity_violations(ref, ref * 1.9, 2.0) == []
+    assert sensitivity_violations(ref, ref / 1.9, 2.0) == []
+    bigger = ref.copy()
+    bigger[1, 0] *= 2.5
+    (msg,) = sensitivity_violations(ref, bigger, 2.0)
+    assert msg.startswith('dw/dv_T') and '2.50 times' in msg
+    flipped = ref.copy()
+    flipped[0, 1] = -1e-5
+    (msg,) = sensitivity_violations(ref, flipped, 100.0)
+    assert msg.startswith('ddh/dv_W') and 'sign' in msg
+    nan = ref.copy()
+    nan[0, 0] = np.nan
+    assert len(sensitivity_violations(ref, nan, 2.0)) == 1
+
+
+def test_sensitivity_rule_rejects_a_candidate_the_hold_out_accepts(pretrained, drifted_layer):
+    """Against a reference whose sensitivities have the other sign, a candidate that
+    passes the hold-out test is rejected and the old model is kept; with the rule off, or
+    against the model itself with a wide factor, the same update is accepted."""
+    ref = pretrained.copy()
+    with torch.no_grad():
+        ref.out.weight.neg_()
+    off = finetune(pretrained, drifted_layer)
+    assert off.accepted and off.sensitivity_ref is None
+    res = finetune(pretrained, drifted_layer, max_sensitivity_ratio=2.0, reference=ref)
+    assert not res.accepted and res.model_new is pretrained
+    assert res.err_new < res.err_old and 'sensitivities' in res.reason
+    assert np.all(np.sign(res.sensitivity_ref) == -np.sign(res.sensitivity_new))
+    wide = finetune(pretrained, drifted_layer, max_sensitivity_ratio=100.0)
+    assert wide.accepted and wide.sensitivity_new.shape == (2, 2)
+    np.testing.assert_allclose(wide.err_new, off.err_new)
+    with pytest.raises(ValueError):
+        finetune(pretrained, drifted_layer, max_sensitivity_ratio=0.5)
+
+
+@pytest.mark.parametrize('structure', ['rnn', 'gru', 'lstm', 'narx'])
+def test_offset_scope_changes_only_the_output_offset(structure, drifted_layer):
+    """scope='offset' moves the output bias alone; for the recurrent structures the input
+    Jacobian along the layer is then exactly the old model's, for the NARX (whose own
+    predictions feed back) it stays close."""
+    from waam_model.core.finetune import median_sensitivity
+    seqs = make_synthetic(6, 80, seed=1)
+    m = make_model(structure, 4, compute_normalisation(seqs), seed=0)
+    train(m, seqs, epochs=40, lr=1e-2, progress=False)
+    res = finetune(m, drifted_layer, scope='offset', lam=0.0, epochs=80, lr=1e-2)
+    cand = res.candidate
+    last = 'lin3.bias' if structure == 'narx' else 'out.bias'
+    old, new = dict(m.named_parameters()), dict(cand.named_parameters())
+    changed = {k for k in old if not torch.equal(old[k], new[k])}
+    assert changed == {last}
+    assert res.err_new < res.err_old
+    j_old = median_sensitivity(m, drifted_layer)
+    j_new = median_sensitivity(cand, drifted_layer)
+    if structure == 'narx':
+        np.testing.assert_allclose(j_new, j_old, atol=0.1 * np.abs(j_old).max())
+    else:
+        np.testing.assert_allclose(j_new, j_old, rtol=1e-6, atol=1e-12)
+    with pytest.raises(ValueError):
+        finetune(m, drifted_layer, scope='weights')

@@ -1,9 +1,12 @@
 """Model adapter node: the between-layer fine-tuning service (Section II.F of the paper).
 
 Keeps the layer records of the current build, and on `fine_tune` fine-tunes the active model
-on the last N layers with L = ||yhat - y||^2 + lambda ||theta - theta_i||^2. An update that
-predicts a held-out part of the layer worse than the model it replaces is rejected (the old
-version stays active, the reason is logged and returned). Every accepted version is written
+on the last N layers with L = ||yhat - y||^2 + lambda ||theta - theta_i||^2, theta being the
+output offset by default (`scope`) or every weight. An update that predicts a held-out part of
+the layer worse than the model it replaces is rejected (the old version stays active, the
+reason is logged and returned), and so is one whose input sensitivities (the Jacobian the
+controller acts on) change sign or leave a factor `max_sensitivity_ratio` of the initial,
+offline-trained model's (`waam_model.core.finetune`). Every accepted version is written
 to `version_dir` and announced on `model_update` (latched); the prediction node switches to
 it between layers. Runs in its own process, so fine-tuning never delays the control tick.
 """
@@ -14,12 +17,12 @@ from rclpy.node import Node
 import torch
 from waam_common import qos
 from waam_common.node_main import run_node
-from waam_common.params import declare_all, Param
+from waam_common.params import declare_all, Param, ParameterError
 from waam_interfaces.msg import LayerRecord, ModelInfo
 from waam_interfaces.srv import FineTune
 
 from waam_model.conversions import record_to_sequence
-from waam_model.core.finetune import finetune
+from waam_model.core.finetune import finetune, SCOPES
 from waam_model.core.io import load_model, ModelFileError, save_model
 from waam_model.defaults import DEFAULT_RNN, resolve
 from waam_model.rnn_prediction import model_info
@@ -28,11 +31,16 @@ PARAMS = [
     Param('model_path', '', 'initial model file; "": the shipped size-16 RNN'),
     Param('version_dir', 'runs/models', 'folder where every fine-tuned version is kept'),
     Param('n_layers', 1, 'how many most recent layers to fine-tune on', 1, 100),
+    Param('scope', 'offset', 'what fine-tuning changes: "offset" (the output offset d of '
+          'y = C x + d) or "all" (every weight)', choices=SCOPES),
     Param('regularisation', 0.01, 'lambda of ||theta - theta_i||^2', 0.0, 1e6),
     Param('epochs', 150, 'Adam steps per fine-tuning', 1, 100000),
     Param('learning_rate', 0.003, 'Adam learning rate', 1e-6, 1.0),
     Param('holdout_fraction', 0.25, 'fraction at the end of each layer held out for the '
           'acceptance test', 0.05, 0.9),
+    Param('max_sensitivity_ratio', 2.0, 'reject a version whose median input Jacobian over the '
+          'layer differs in sign from the initial model\'s or by more than this factor (0: off)',
+          0.0, 100.0),
     Param('max_seconds', 20.0, 's, wall-time cap of one fine-tuning', 0.1, 600.0),
     Param('seed', 0, 'seed of the fine-tuning', 0, 2**31 - 1),
     Param('threads', 1, 'torch CPU threads', 1, 64),
@@ -47,9 +55,15 @@ class ModelAdapter(Node):
         self.p = declare_all(self, PARAMS)
         torch.set_num_threads(self.p['threads'])
         path = resolve(self.p['model_path'], DEFAULT_RNN)
-        self.model, self.meta, self.versions = None, {}, []
+        self.model = self.reference = None
+        self.meta, self.versions = {}, []
+        ratio = self.p['max_sensitivity_ratio']
+        if 0.0 < ratio <= 1.0:
+            raise ParameterError("parameter 'max_sensitivity_ratio': value %r is not allowed; "
+                                 "allowed: 0 (off) or a factor in (1.0, 100.0]" % ratio)
         try:
             self.model, self.meta = load_model(path)
+            self.reference = self.model
             self.versions = [(int(self.meta.get('version', 1)), path)]
         except ModelFileError as err:
             self.get_logger().error('no model to fine-tune, fine_tune will refuse: %s' % err)
@@ -82,7 +96,9 @@ class ModelAdapter(Node):
                            lam=request.regularisation or self.p['regularisation'],
                            epochs=request.epochs or self.p['epochs'],
                            lr=self.p['learning_rate'], holdout_frac=self.p['holdout_fraction'],
-                           seed=self.p['seed'], max_seconds=self.p['max_seconds'])
+                           seed=self.p['seed'], max_seconds=self.p['max_seconds'],
+                           max_sensitivity_ratio=self.p['max_sensitivity_ratio'],
+                           reference=self.reference, scope=self.p['scope'])
         except ValueError as err:
             response.accepted, response.message = False, 'fine-tuning impossible: %s' % err
             self.get_logger().warn(response.message)

@@ -114,7 +114,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     needs_model = strategy in ('rnn', 'rnn_adaptive')
     if needs_model and model is None:
         raise ValueError('strategy %r needs a model' % strategy)
-    ft_opts = {'lam': 0.01, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0}
+    ft_opts = {'lam': 0.01, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0,
+               'scope': 'offset', 'max_sensitivity_ratio': 2.0}
     ft_opts.update(finetune_options or {})
     u_nom = np.array(cfg.u_nominal, dtype=float)
     period = cfg.period
@@ -148,7 +149,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         from waam_model.core.dataset import Sequence
         from waam_model.core.finetune import finetune
         seq = Sequence('closed-loop', trace.layer, trace.direction, trace.s, trace.u, trace.y)
-        res = finetune(current_model, [seq], **ft_opts)
+        res = finetune(current_model, [seq], reference=model, **ft_opts)
         tune_log.append({'layer': trace.layer, 'accepted': bool(res.accepted),
                          'err_old': float(res.err_old), 'err_new': float(res.err_new),
                          'seconds': float(res.seconds), 'reason': res.reason})

@@ -69,11 +69,18 @@ def layer_statistics(layer: int, direction: int, length: float, s, total_height,
 
 
 def build_summary(layers) -> dict:
-    """Layer-averaged SDs (the paper's Table of height and width SD), m."""
+    """Layer-averaged SDs (the paper's Table of height and width SD), m.
+
+    Also the mean width over the layers and the last layer's (`mean_width`, `last_width`): a
+    wall built uniformly too wide has a small width SD.
+    """
     keys = ('height_sd', 'width_sd', 'height_sd_ex', 'width_sd_ex', 'temperature_sd')
     out = {}
     for key in keys:
         vals = np.array([getattr(x, key) for x in layers], dtype=float)
         out['mean_' + key] = _mean(vals)
+    widths = np.array([x.mean_width for x in layers], dtype=float)
+    out['mean_width'] = _mean(widths)      # the level the SDs do not show
+    out['last_width'] = float(widths[-1]) if widths.size else math.nan
     out['layers'] = len(layers)
     return out

@@ -29,7 +29,8 @@ the messages, the Markdown and the figures count layers from 1 as the paper does
                         height_sd}] (layer-averaged height SD with `edge` m excluded at each
                         end, for each of EDGE_STEPS), layers [LayerStatistics]}]
     sd_table          [{strategy, builds [build_id], layers, height_sd, width_sd,
-                        height_sd_ex, width_sd_ex}]      (the paper's height/width SD Table)
+                        height_sd_ex, width_sd_ex,       (the paper's height/width SD Table)
+                        mean_width, last_width}]         (the width level the SDs miss)
     thermal_table     [{strategy, builds, layers, temperature_sd}]  (the thermal SD Table)
     layer_profiles    {build_id, strategy, why, layers [{requested, layer, note,
                         dh_target_mae, w_target_mae, dh_prediction_mae, w_prediction_mae,
@@ -193,7 +194,9 @@ def _tables(pairs) -> tuple:
         layers = [st for e, stats in pairs if e['strategy'] == strategy for st in stats]
         summary = build_summary(layers)
         row = {'strategy': strategy, 'builds': ids, 'layers': summary['layers']}
-        sd.append(dict(row, **{k: summary['mean_' + k] for k in SD_KEYS}))
+        sd.append(dict(row, mean_width=summary['mean_width'],
+                       last_width=summary['last_width'],
+                       **{k: summary['mean_' + k] for k in SD_KEYS}))
         thermal.append(dict(row, temperature_sd=summary['mean_temperature_sd']))
     return sd, thermal
 
@@ -458,8 +461,9 @@ def sd_table_text(report: dict) -> str:
     """The paper's Table of layer-averaged height and width SD (mm), one row per strategy."""
     return format_table(
         ['strategy', 'height [mm]', 'width [mm]', 'height (EX) [mm]', 'width (EX) [mm]',
-         'layers', 'builds'],
-        [[LABELS.get(r['strategy'], r['strategy'])] + [_fmt(r[k]) for k in SD_KEYS]
+         'mean width [mm]', 'last layer width [mm]', 'layers', 'builds'],
+        [[LABELS.get(r['strategy'], r['strategy'])]
+         + [_fmt(r[k]) for k in SD_KEYS + ('mean_width', 'last_width')]
          + [str(r['layers']), ', '.join(r['builds'])] for r in report['sd_table']])
 
 

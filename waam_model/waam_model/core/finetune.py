@@ -13,6 +13,29 @@ otherwise the old model is returned unchanged. (The tail tests extrapolation alo
 which is what the next layer needs; it does include the arc-off transient, which the fit part
 does not show, so a stronger ``lam`` keeps that behaviour from the offline model.)
 
+Sensitivity rule (optional, ``max_sensitivity_ratio > 0``): the controller acts on the model's
+input Jacobian J = d y_{k+1} / d u_k, not only on its prediction. One closed-loop layer moves
+the inputs little and slowly, so it identifies the prediction far better than J, and a
+candidate can fit the layer better while its J is off by several times, or has the wrong sign.
+The one-step QP is a gradient step (Lambda dominates J'W'WJ with the paper's values), so its
+loop gain is proportional to J: a width sensitivity 3.5 times the offline model's made the
+width loop of one RNN-adaptive build ring into 9 mm beads every other layer. With the rule
+on, both models are run free over the layers' inputs, each entry of J is taken as its median
+over the samples, and the candidate is rejected unless every entry has the sign of the
+``reference`` model's (the offline-trained model, whose J was identified on excited
+inputs) and lies within a factor ``max_sensitivity_ratio`` of it.
+
+Scope: ``scope='all'`` fine-tunes every weight, as the paper writes it; ``scope='offset'`` only
+the output offset ``d`` of ``y = C x + d`` (the last layer's bias for the NARX), with the same
+loss over those parameters. The offset carries what changes from layer to layer on a wall
+that heats up (the level of dh and w), and leaves the input Jacobian exactly as identified
+offline (``J = C diag(1 - h^2) W_u`` does not contain ``d``). On the default simulated cell,
+fine-tuning every weight on one closed-loop layer drove d dh / d v_W to zero or below in
+nearly every candidate after layer 10 (the inputs of a closed-loop layer move together with
+the wall temperature, so the fit credits the inputs with the heat's effect), and RNN-adaptive
+did worse than the plain RNN; the offset made it better on both seeds tried (README,
+"Controller results").
+
 Defaults: ``lam=1e-2``, ``epochs=100``, ``lr=5e-3`` (Adam, full batch, gradient clipping 1.0);
 a size-16 RNN on one 150-sample layer takes about 0.5 s on one CPU core.
 """
@@ -27,8 +50,13 @@ import numpy as np
 import torch
 
 from .dataset import Sequence
+from .fastpath import OnlinePredictor
 from .models import ProcessModel
 from .training import Batch, masked_mse
+
+
+#: What fine-tuning may change: every parameter, or the output offset only.
+SCOPES = ('all', 'offset')
 
 
 @dataclasses.dataclass
@@ -47,6 +75,9 @@ class FineTuneResult:
         n_fit, n_holdout: valid output entries in the fit and hold-out parts.
         candidate: the fine-tuned model whether accepted or not (``None`` if training did not
             run), for diagnostics.
+        sensitivity_ref, sensitivity_new: median input Jacobians ``[2, 2]`` (m/(m/s)) of the
+            reference and the candidate over the layers (``None`` when the rule is off or
+            training did not finish).
     """
 
     model_new: ProcessModel
@@ -61,6 +92,37 @@ class FineTuneResult:
     n_fit: int
     n_holdout: int
     candidate: Optional[ProcessModel] = None
+    sensitivity_ref: Optional[np.ndarray] = None
+    sensitivity_new: Optional[np.ndarray] = None
+
+
+def median_sensitivity(model: ProcessModel, seqs: List[Sequence]) -> np.ndarray:
+    """Median over all samples of the input Jacobian ``J_k = d yhat_{k+1} / d u_k`` ``[2, 2]``.
+
+    Each layer is run free from ``x_0`` on its applied inputs, and ``J_k`` is taken about the
+    input of period ``k``, as the controller takes it (m/(m/s), rows ``[dh, w]``, columns
+    ``[v_T, v_W]``).
+    """
+    pred = OnlinePredictor.from_model(model)
+    jac = []
+    for q in seqs:
+        pred.reset()
+        for u in q.u:
+            jac.append(pred.predict(u)[1])
+            pred.advance(u)
+    return np.median(np.stack(jac), axis=0)
+
+
+def sensitivity_violations(j_ref: np.ndarray, j_new: np.ndarray, ratio: float) -> List[str]:
+    """Entries of ``j_new`` off the sign of ``j_ref`` or outside a factor ``ratio`` of it."""
+    names = (('dh', 'v_T'), ('dh', 'v_W'), ('w', 'v_T'), ('w', 'v_W'))
+    out = []
+    for (y, u), a, b in zip(names, np.ravel(j_ref), np.ravel(j_new)):
+        if a == 0.0 or not math.isfinite(b) or a * b <= 0.0:
+            out.append(f'd{y}/d{u} {b:.3g} against {a:.3g} (sign)')
+        elif not 1.0 / ratio <= b / a <= ratio:
+            out.append(f'd{y}/d{u} {b:.3g} against {a:.3g} ({b / a:.2f} times)')
+    return out
 
 
 def regularisation_distance(model_a: ProcessModel, model_b: ProcessModel) -> float:
@@ -97,7 +159,8 @@ def holdout_masks(seqs: List[Sequence], holdout_frac: float, t_max: int):
 def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epochs: int = 100,
              lr: float = 5e-3, holdout_frac: float = 0.25, seed: int = 0,
              min_improvement: float = 0.0, grad_clip: float = 1.0,
-             max_seconds: Optional[float] = None) -> FineTuneResult:
+             max_seconds: Optional[float] = None, max_sensitivity_ratio: float = 0.0,
+             reference: Optional[ProcessModel] = None, scope: str = 'all') -> FineTuneResult:
     """Fine-tune a copy of ``model`` on recent layers and accept it only if it generalises.
 
     Args:
@@ -111,6 +174,12 @@ def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epoch
         min_improvement: relative hold-out improvement required to accept (0 = not worse).
         grad_clip: max gradient norm (``None``/0 disables).
         max_seconds: optional wall-clock cap; training stops early when reached.
+        max_sensitivity_ratio: reject a candidate whose median input Jacobian over ``seqs``
+            differs in sign from the reference's or by more than this factor in any entry
+            (``0`` = off; see the module docstring).
+        reference: the model of the sensitivity rule (default: ``model``); the model adapter
+            passes the offline-trained model, so that sensitivities cannot drift over layers.
+        scope: ``'all'`` (every parameter) or ``'offset'`` (the output offset only).
 
     Returns:
         :class:`FineTuneResult`; ``model_new is model`` when rejected.
@@ -123,6 +192,11 @@ def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epoch
         raise ValueError(f'holdout_frac must be in (0, 1), got {holdout_frac}')
     if lam < 0.0:
         raise ValueError(f'lam must be >= 0, got {lam}')
+    if scope not in SCOPES:
+        raise ValueError(f'scope must be one of {SCOPES}, got {scope!r}')
+    if not (max_sensitivity_ratio == 0.0 or max_sensitivity_ratio > 1.0):
+        raise ValueError(f'max_sensitivity_ratio must be 0 (off) or > 1, '
+                         f'got {max_sensitivity_ratio}')
     batch = Batch(model, seqs)
     t_max = batch.un.shape[1]
     fit_m, hold_m = holdout_masks(seqs, holdout_frac, t_max)
@@ -146,8 +220,12 @@ def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epoch
 
     new = copy.deepcopy(model)
     new.train()
-    theta_i = [p.detach().clone() for p in new.parameters()]
-    params = list(new.parameters())
+    if scope == 'offset':
+        out = new.lin3 if new.structure == 'narx' else new.out
+        params = [out.bias]
+    else:
+        params = list(new.parameters())
+    theta_i = [p.detach().clone() for p in params]
     losses: List[float] = []
     fits: List[float] = []
     with torch.random.fork_rng(devices=[]):
@@ -178,9 +256,21 @@ def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epoch
     if not math.isfinite(err_new):
         return reject('candidate prediction is not finite', err_old, err_new, losses, fits, dist,
                       new)
-    if err_new <= err_old * (1.0 - min_improvement):
-        return FineTuneResult(new, True, f'hold-out MSE {err_old:.4g} -> {err_new:.4g}',
-                              err_old, err_new, time.perf_counter() - t0, losses, fits, dist,
-                              int(fit_b.n_valid), int(hold_b.n_valid), new)
-    return reject(f'rejected: hold-out MSE would rise {err_old:.4g} -> {err_new:.4g}',
-                  err_old, err_new, losses, fits, dist, new)
+    if err_new > err_old * (1.0 - min_improvement):
+        return reject(f'rejected: hold-out MSE would rise {err_old:.4g} -> {err_new:.4g}',
+                      err_old, err_new, losses, fits, dist, new)
+    j_ref = j_new = None
+    if max_sensitivity_ratio:
+        j_ref = median_sensitivity(reference if reference is not None else model, seqs)
+        j_new = median_sensitivity(new, seqs)
+        bad = sensitivity_violations(j_ref, j_new, max_sensitivity_ratio)
+        if bad:
+            res = reject(f'rejected: hold-out MSE {err_old:.4g} -> {err_new:.4g} but the '
+                         f'sensitivities leave the factor {max_sensitivity_ratio:g} of the '
+                         f'reference model: ' + '; '.join(bad),
+                         err_old, err_new, losses, fits, dist, new)
+            res.sensitivity_ref, res.sensitivity_new = j_ref, j_new
+            return res
+    return FineTuneResult(new, True, f'hold-out MSE {err_old:.4g} -> {err_new:.4g}',
+                          err_old, err_new, time.perf_counter() - t0, losses, fits, dist,
+                          int(fit_b.n_valid), int(hold_b.n_valid), new, j_ref, j_new)
