@@ -71,7 +71,10 @@ def test_json_has_every_section_and_key(quick):
     tr = data['training']
     assert {'source', 'n_layers', 'n_samples', 'note'} <= set(tr['data'])
     assert {'per_epoch_s', 'epochs_5000_s', 'epochs_5000_source', 'runs'} <= set(tr)
-    assert {'samples', 'seconds', 'max_s', 'target_s', 'budget_s', 'pass'} <= set(tr['finetune'])
+    for key in ('finetune', 'finetune_all_weights'):
+        assert {'samples', 'seconds', 'max_s', 'target_s', 'budget_s', 'pass'} <= set(tr[key])
+    assert tr['finetune']['params']['scope'] == 'offset'
+    assert tr['finetune_all_weights']['epochs_done'][0] == tr['finetune']['params']['epochs']
 
     mem = data['memory']
     assert {'cell_sim', 'profile_processor', 'build_sequencer', 'rnn_prediction',

@@ -65,7 +65,8 @@ an unknown section name.
    by side (extrapolated from a time-capped run of up to 200 epochs, in chunks of <= 20,
    unless ``--train-epochs N``: N epochs in one call, 5000 gives the actual time); fine-tuning
    between layers (``core.finetune.finetune`` on one layer of about 150 samples with the
-   settings of the installed model_adapter.yaml, its torch thread count included).
+   settings of the installed model_adapter.yaml, its torch thread count included, and with
+   every weight as well when that file fits the output offset only).
    Target: < 2 s (against the 45 s inter-layer budget), on the slowest repetition.
 6. ``memory``: the node graph (``Graph(default_graph(sim=True, record=True))``, recorder
    included; ``record=False`` with ``--quick``, whose short run then also gives the
@@ -123,7 +124,8 @@ JSON keys (times in s, memory in bytes, rates as factors; STATS is
                per_epoch_s, epochs_5000_s, epochs_5000_source: those of the faster run,
                torch_threads_default,
                finetune {params, samples, repeats, seconds [...], median_s, max_s,
-                         epochs_done [...], accepted [...], budget_s, target_s, pass}}
+                         epochs_done [...], accepted [...], budget_s, target_s, pass},
+               finetune_all_weights {the same keys, scope 'all'; when the node's is not}}
     memory    {domain_id, processes {name: {nodes, pid, rss_start, rss_after, rss_peak,
                                             children, torch_mapped}},
                import_check {module: torch imported (bool); empty with --quick},
@@ -1018,40 +1020,47 @@ def bench_training(b: Bench) -> dict:
               'epochs: %.0f s (%s)' % (r['torch_threads'], r['epochs_run'], r['seconds'],
                                        1e3 * r['per_epoch_s'], r['epochs_5000_s'],
                                        r['epochs_5000_source']))
-    # fine-tuning between layers, the node's settings
+    # fine-tuning between layers: the node's settings, and every weight (the paper's wording,
+    # the slow case) when the node fits the offset only
     p = _yaml_params('waam_model:model_adapter.yaml')
     base, _ = b.model()
     layer = min(seqs, key=lambda q: abs(len(q) - 150))
     repeats = 1 if b.quick else 5
-    secs, done, acc = [], [], []
+    scopes = [p.get('scope', 'all')] + (['all'] if p.get('scope', 'all') != 'all' else [])
     torch.set_num_threads(int(p.get('threads', 1)))
     try:
-        for _ in range(repeats):
-            r = finetune(base, [layer], lam=p['regularisation'], epochs=p['epochs'],
-                         lr=p['learning_rate'], holdout_frac=p['holdout_fraction'],
-                         seed=p['seed'], max_seconds=p['max_seconds'],
-                         scope=p.get('scope', 'all'),
-                         max_sensitivity_ratio=p.get('max_sensitivity_ratio', 0.0))
-            secs.append(r.seconds)
-            done.append(len(r.loss))
-            acc.append(bool(r.accepted))
+        for scope in scopes:
+            secs, done, acc = [], [], []
+            for _ in range(repeats):
+                r = finetune(base, [layer], lam=p['regularisation'], epochs=p['epochs'],
+                             lr=p['learning_rate'], holdout_frac=p['holdout_fraction'],
+                             seed=p['seed'], max_seconds=p['max_seconds'], scope=scope,
+                             max_sensitivity_ratio=p.get('max_sensitivity_ratio', 0.0))
+                secs.append(r.seconds)
+                done.append(len(r.loss))
+                acc.append(bool(r.accepted))
+            # the offset of a recurrent model is solved in one step (2 loss values)
+            complete = scope != 'all' or min(done) == int(p['epochs'])
+            ok = max(secs) < FINETUNE_TARGET and complete
+            params = {k: p[k] for k in ('regularisation', 'epochs', 'learning_rate',
+                                        'holdout_fraction', 'max_seconds',
+                                        'max_sensitivity_ratio', 'seed', 'threads') if k in p}
+            params['scope'] = scope
+            key = 'finetune' if scope == scopes[0] else 'finetune_all_weights'
+            out[key] = {
+                'params': params, 'samples': len(layer), 'layer': list(layer.key),
+                'repeats': repeats, 'seconds': secs, 'median_s': float(np.median(secs)),
+                'max_s': max(secs), 'epochs_done': done, 'accepted': acc,
+                'budget_s': FINETUNE_BUDGET, 'target_s': FINETUNE_TARGET, 'pass': ok}
+            print('  fine-tuning (scope %s): one layer of %d samples, %d thread(s): median '
+                  '%.3f s, max %.3f s over %d run(s) (inter-layer budget %.0f s)'
+                  % (scope, len(layer), p.get('threads', 1), out[key]['median_s'],
+                     max(secs), repeats, FINETUNE_BUDGET))
+            b.check('training', 'fine-tuning on one layer (scope %s), slowest of %d'
+                    % (scope, repeats), max(secs), 's', '< 2 s', ok,
+                    shown='%.2f s' % max(secs))
     finally:
         torch.set_num_threads(threads)
-    ok = max(secs) < FINETUNE_TARGET and min(done) == int(p['epochs'])
-    out['finetune'] = {
-        'params': {k: p[k] for k in ('scope', 'regularisation', 'epochs', 'learning_rate',
-                                     'holdout_fraction', 'max_seconds', 'max_sensitivity_ratio',
-                                     'seed', 'threads')
-                   if k in p},
-        'samples': len(layer), 'layer': list(layer.key), 'repeats': repeats, 'seconds': secs,
-        'median_s': float(np.median(secs)), 'max_s': max(secs), 'epochs_done': done,
-        'accepted': acc, 'budget_s': FINETUNE_BUDGET, 'target_s': FINETUNE_TARGET, 'pass': ok}
-    print('  fine-tuning: one layer of %d samples, %d epochs, %d thread(s): median %.2f s, '
-          'max %.2f s over %d run(s) (inter-layer budget %.0f s)'
-          % (len(layer), p['epochs'], p.get('threads', 1), out['finetune']['median_s'],
-             max(secs), repeats, FINETUNE_BUDGET))
-    b.check('training', 'fine-tuning on one layer, slowest of %d' % repeats, max(secs), 's',
-            '< 2 s', ok, shown='%.2f s' % max(secs))
     return out
 
 
@@ -1438,13 +1447,18 @@ def _md_training(w, r):
           'threads of torch compete with the other work).'
           % (r['runs'][1]['per_epoch_s'] / r['runs'][0]['per_epoch_s']))
     w('')
-    f = r['finetune']
-    w('Fine-tuning between layers (`core.finetune.finetune`, settings of model_adapter.yaml: '
-      '%s) on one layer of %d samples (%s layer %s): %s s per run (median %.2f s, slowest '
-      '%.2f s), epochs run %s, accepted %s. Budget between layers %.0f s; target < 2 s: **%s**.'
-      % (f['params'], f['samples'], f['layer'][0], f['layer'][1],
-         ', '.join('%.2f' % s for s in f['seconds']), f['median_s'], f['max_s'],
-         f['epochs_done'], f['accepted'], f['budget_s'], _word(f['pass'])))
+    for key in ('finetune', 'finetune_all_weights'):
+        if key not in r:
+            continue
+        f = r[key]
+        w('Fine-tuning between layers (`core.finetune.finetune`, %s: %s) on one layer of %d '
+          'samples (%s layer %s): %s s per run (median %.3f s, slowest %.3f s), loss values '
+          '%s, accepted %s. Budget between layers %.0f s; target < 2 s: **%s**.'
+          % ('settings of model_adapter.yaml' if key == 'finetune'
+             else 'the same with every weight', f['params'], f['samples'], f['layer'][0],
+             f['layer'][1], ', '.join('%.3f' % s for s in f['seconds']), f['median_s'],
+             f['max_s'], f['epochs_done'], f['accepted'], f['budget_s'], _word(f['pass'])))
+        w('')
 
 
 def _md_memory(w, r):

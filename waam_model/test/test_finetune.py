@@ -89,14 +89,14 @@ def test_holdout_masks_tail():
     assert fit[3, 0, 0] and not hold[3].any() and not fit[3, 1:].any()
 
 
-def test_finetune_speed_size16_rnn():
+def test_finetune_runs_every_epoch_size16_rnn():
+    """All epochs run (no early stop without max_seconds). Its time is a benchmark figure
+    (`waam bench`, finetune), not asserted here."""
     seqs = make_synthetic(4, 150, seed=1)
     m = make_model('rnn', 16, compute_normalisation(seqs), seed=0)
-    finetune(m, seqs[:1], epochs=5)  # warm-up of the autograd path
     res = finetune(m, seqs[1:2])
     print(f'\nfinetune size-16 RNN, 150 samples, {len(res.loss)} epochs: {res.seconds:.3f} s')
-    assert len(res.loss) == 100
-    assert res.seconds < 2.0
+    assert len(res.loss) == len(res.fit_mse) == 100
 
 
 def test_regularisation_distance():
@@ -223,3 +223,26 @@ def test_offset_scope_changes_only_the_output_offset(structure, drifted_layer):
         np.testing.assert_allclose(j_new, j_old, rtol=1e-6, atol=1e-12)
     with pytest.raises(ValueError):
         finetune(m, drifted_layer, scope='weights')
+
+
+@pytest.mark.parametrize('lam', [0.0, 0.01, 1.0])
+def test_offset_of_a_recurrent_model_is_the_minimum_of_the_loss(pretrained, drifted_layer, lam):
+    """For rnn/gru/lstm the offset is solved exactly: the gradient of the fit loss with the
+    regulariser is zero there, and a larger lam pulls it towards the old offset."""
+    from waam_model.core.finetune import holdout_masks
+    from waam_model.core.training import Batch, masked_mse
+    res = finetune(pretrained, drifted_layer, scope='offset', lam=lam)
+    cand = res.candidate
+    assert res.loss[-1] < res.loss[0]
+    batch = Batch(cand, drifted_layer)
+    fit = holdout_masks(drifted_layer, 0.25, batch.un.shape[1])[0]
+    fit_b = batch.with_mask(torch.as_tensor(fit, dtype=batch.mask.dtype))
+    d0 = pretrained.out.bias.detach()
+    bias = cand.out.bias
+    loss = masked_mse(cand.forward_norm(batch.un), fit_b) + lam * ((bias - d0) ** 2).sum()
+    (grad,) = torch.autograd.grad(loss, [bias])
+    assert float(grad.abs().max()) < 1e-5
+    assert float((bias.detach() - d0).abs().max()) > 1e-3
+    if lam == 1.0:
+        near = finetune(pretrained, drifted_layer, scope='offset', lam=0.0).candidate
+        assert float((bias.detach() - d0).norm()) < float((near.out.bias.detach() - d0).norm())

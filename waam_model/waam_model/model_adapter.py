@@ -115,7 +115,7 @@ class ModelAdapter(Node):
         meta = {'version': new_version, 'parent_version': version,
                 'data_fingerprint': self.meta.get('data_fingerprint', ''),
                 'created': datetime.datetime.now(datetime.timezone.utc).isoformat(),
-                'finetuned_on_layers': layers,
+                'finetuned_on_layers': layers, 'finetune_scope': self.p['scope'],
                 'metrics': {'holdout_mse_old': res.err_old, 'holdout_mse_new': res.err_new}}
         os.makedirs(self.p['version_dir'], exist_ok=True)
         stem = os.path.join(self.p['version_dir'], 'model_v%04d' % new_version)

@@ -18,8 +18,9 @@ input Jacobian J = d y_{k+1} / d u_k, not only on its prediction. One closed-loo
 the inputs little and slowly, so it identifies the prediction far better than J, and a
 candidate can fit the layer better while its J is off by several times, or has the wrong sign.
 The one-step QP is a gradient step (Lambda dominates J'W'WJ with the paper's values), so its
-loop gain is proportional to J: a width sensitivity 3.5 times the offline model's made the
-width loop of one RNN-adaptive build ring into 9 mm beads every other layer. With the rule
+loop gain is proportional to J. In one RNN-adaptive build that diverged (all weights, W = I,
+seed 0: 9 mm beads every other layer from layer 13), the models it switched to had
+d w / d v_T up to 3.5 times the offline model's, and some the wrong sign. With the rule
 on, both models are run free over the layers' inputs, each entry of J is taken as its median
 over the samples, and the candidate is rejected unless every entry has the sign of the
 ``reference`` model's (the offline-trained model, whose J was identified on excited
@@ -29,7 +30,10 @@ Scope: ``scope='all'`` fine-tunes every weight, as the paper writes it; ``scope=
 the output offset ``d`` of ``y = C x + d`` (the last layer's bias for the NARX), with the same
 loss over those parameters. The offset carries what changes from layer to layer on a wall
 that heats up (the level of dh and w), and leaves the input Jacobian exactly as identified
-offline (``J = C diag(1 - h^2) W_u`` does not contain ``d``). On the default simulated cell,
+offline (``J = C diag(1 - h^2) W_u`` does not contain ``d``). For rnn/gru/lstm the offset is
+solved exactly (the output is linear in ``d`` and the state does not depend on it), so a
+large shift is taken in one update instead of ``epochs * lr`` at most; the NARX, whose own
+predictions feed back, runs the Adam loop on its last bias. On the default simulated cell,
 fine-tuning every weight on one closed-loop layer drove d dh / d v_W to zero or below in
 nearly every candidate after layer 10 (the inputs of a closed-loop layer move together with
 the wall temperature, so the fit credits the inputs with the heat's effect), and RNN-adaptive
@@ -228,6 +232,22 @@ def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epoch
     theta_i = [p.detach().clone() for p in params]
     losses: List[float] = []
     fits: List[float] = []
+    if scope == 'offset' and new.structure != 'narx':
+        # The output of a recurrent model is linear in d and its state does not depend on
+        # it: the loss has its minimum at d_i + delta, delta_j = S_j / (n_j + lam N) (S_j the
+        # summed fit residual of output j, n_j its valid samples, N = n_0 + n_1).
+        with torch.no_grad():
+            r = (batch.yn - new.forward_norm(batch.un)) * fit_b.mask
+            n_j = fit_b.mask.sum(dim=(0, 1))
+            delta = r.sum(dim=(0, 1)) / (n_j + lam * fit_b.n_valid)
+            mse0 = float((r * r).sum() / fit_b.n_valid)
+            fits.append(mse0)
+            losses.append(mse0)
+            new.out.bias.add_(delta)
+            mse = float(masked_mse(new.forward_norm(batch.un), fit_b))
+            fits.append(mse)
+            losses.append(mse + lam * float((delta * delta).sum()))
+        epochs = 0
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
         opt = torch.optim.Adam(params, lr=lr)
