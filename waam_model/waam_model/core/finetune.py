@@ -248,27 +248,28 @@ def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epoch
             fits.append(mse)
             losses.append(mse + lam * float((delta * delta).sum()))
         epochs = 0
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(int(seed))
-        opt = torch.optim.Adam(params, lr=lr)
-        for _ in range(int(epochs)):
-            opt.zero_grad(set_to_none=True)
-            mse = masked_mse(new.forward_norm(batch.un), fit_b)
-            loss = mse
-            if lam > 0.0:
-                reg = sum(((p - p0) ** 2).sum() for p, p0 in zip(params, theta_i))
-                loss = mse + lam * reg
-            if not torch.isfinite(loss):
-                return reject('non-finite fine-tuning loss', err_old, loss=losses, fit=fits,
-                              cand=new)
-            loss.backward()
-            if grad_clip:
-                torch.nn.utils.clip_grad_norm_(params, grad_clip)
-            opt.step()
-            losses.append(float(loss.item()))
-            fits.append(float(mse.item()))
-            if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
-                break
+    if epochs > 0:  # Adam (creating it imports torch._dynamo: seconds, once per process)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(seed))
+            opt = torch.optim.Adam(params, lr=lr)
+            for _ in range(int(epochs)):
+                opt.zero_grad(set_to_none=True)
+                mse = masked_mse(new.forward_norm(batch.un), fit_b)
+                loss = mse
+                if lam > 0.0:
+                    reg = sum(((p - p0) ** 2).sum() for p, p0 in zip(params, theta_i))
+                    loss = mse + lam * reg
+                if not torch.isfinite(loss):
+                    return reject('non-finite fine-tuning loss', err_old, loss=losses, fit=fits,
+                                  cand=new)
+                loss.backward()
+                if grad_clip:
+                    torch.nn.utils.clip_grad_norm_(params, grad_clip)
+                opt.step()
+                losses.append(float(loss.item()))
+                fits.append(float(mse.item()))
+                if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+                    break
     new.eval()
     with torch.no_grad():
         err_new = float(masked_mse(new.forward_norm(batch.un), hold_b))
