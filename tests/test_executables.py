@@ -47,6 +47,9 @@ BAD = [
     ('waam_controller', 'geometry_controller', 'strategy:=pid', 'strategy', 'not allowed'),
     ('waam_controller', 'build_sequencer', 'dwell:=fast', 'dwell', 'wrong type'),
     ('waam_scanner', 'profile_processor', 'no_such_key:=1', 'no_such_key', 'unknown'),
+    ('waam_model', 'model_adapter', 'max_sensitivity_ratio:=0.5', 'max_sensitivity_ratio',
+     'not allowed'),
+    ('waam_model', 'model_adapter', 'scope:=weights', 'scope', 'not allowed'),
 ]
 
 

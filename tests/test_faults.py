@@ -80,9 +80,10 @@ def test_corrupt_model_file_at_startup(tmp_path):
 
 
 def test_worse_fine_tuned_model_is_rejected(tmp_path):
-    """An adapter set to produce a bad update (Adam at lr 1.0): the update fails the
-    hold-out test, the old version stays active, and the build goes on with it."""
-    pdir = params_dir(tmp_path, 'waam_model', 'model_adapter', learning_rate=1.0, epochs=60)
+    """An adapter set to produce a bad update (every weight, Adam at lr 1.0): the update
+    fails the hold-out test, the old version stays active, and the build goes on with it."""
+    pdir = params_dir(tmp_path, 'waam_model', 'model_adapter', scope='all', learning_rate=1.0,
+                      epochs=60)
     result, out, _ = run_build(tmp_path, 'rnn_adaptive', layers=2, dwell=5.0,
                                extra=['--params-dir', pdir])
     assert result['success'], result['message']

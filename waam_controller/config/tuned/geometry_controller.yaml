@@ -9,7 +9,8 @@
 #   width weighted 0.3 the loop settles in ~5 s and the height is what it regulates.
 # - vpd_band = [5, 13] (v_W / v_T; u* has 8.5): without it a fine-tuned model that is
 #   wrong far from u* can chase the height down to v_T = 2 mm/s at constant v_W, a VPD of
-#   32 and an 8 mm wide bead (measured in one RNN-adaptive build, seed 1).
+#   32 and an 8 mm wide bead (measured in one RNN-adaptive build, seed 1, when the adapter
+#   fine-tuned every weight; it now fits the output offset by default, model_adapter.yaml).
 # Use the folder with --params-dir, e.g.
 #   waam experiment --params-dir install/waam_controller/share/waam_controller/config/tuned
 # Measured figures: README, "Controller results".
