@@ -8,7 +8,8 @@ into that file unchanged:
     waam offline --strategies baseline,rnn --set weights=1,0.3 \\
         --sweep regularisation='0.01,0.1;0.1,0.01'
 
-A 25-layer build takes 1-3 s (rnn_adaptive: 15-30 s, it fine-tunes after every layer).
+A 25-layer build takes 3-10 s (rnn_adaptive: ~35 s, it fine-tunes after every layer; 2 cores
+beside a graph build).
 For the model strategies it also prints how the controller settles against its own model
 alone with a constant target (`core.closed_loop.model_loop_response`): with the paper's
 regularisation the shipped RNN settles in about 5 s and overshoots (crossing its final v_T

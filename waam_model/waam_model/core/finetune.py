@@ -33,12 +33,13 @@ that heats up (the level of dh and w), and leaves the input Jacobian exactly as 
 offline (``J = C diag(1 - h^2) W_u`` does not contain ``d``). For rnn/gru/lstm the offset is
 solved exactly (the output is linear in ``d`` and the state does not depend on it), so a
 large shift is taken in one update instead of ``epochs * lr`` at most; the NARX, whose own
-predictions feed back, runs the Adam loop on its last bias. On the default simulated cell,
-fine-tuning every weight on one closed-loop layer drove d dh / d v_W to zero or below in
-nearly every candidate after layer 10 (the inputs of a closed-loop layer move together with
-the wall temperature, so the fit credits the inputs with the heat's effect), and RNN-adaptive
-did worse than the plain RNN; the offset made it better on both seeds tried (README,
-"Controller results").
+predictions feed back, runs the Adam loop on its last bias. On the default simulated cell
+(`waam offline`, W = I), fine-tuning every weight on one closed-loop layer drove
+d dh / d v_W below zero in nearly every candidate after layer 10 (the inputs of a
+closed-loop layer move together with the wall temperature, so the fit credits the inputs
+with the heat's effect), and RNN-adaptive did worse than the plain RNN; with the offset it
+did better than the plain RNN on every seed run with W = I, offline and through the graph
+(README, "Controller results").
 
 Defaults: ``lam=1e-2``, ``epochs=100``, ``lr=5e-3`` (Adam, full batch, gradient clipping 1.0);
 a size-16 RNN on one 150-sample layer takes about 0.5 s on one CPU core.
