@@ -259,7 +259,9 @@ class GraphRun:
     def close(self):
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
-        return self.graph.stop()
+        # 15 s for every node to exit on SIGINT: in the full suite on 2 cores the restarted
+        # sequencer once took longer than the default 5 s and was killed (-9)
+        return self.graph.stop(timeout=15.0)
 
 
 @pytest.fixture
