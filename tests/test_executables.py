@@ -38,7 +38,10 @@ def test_starts_ready_and_stops_on_sigint(pkg, exe, tmp_path):
     try:
         assert proc.wait_for('ready', 60.0), proc.output()
     finally:
-        status = proc.interrupt(timeout=5.0)
+        # What is checked is a clean exit (status 0), not its time: the interpreter's
+        # teardown after torch takes 2-3 s on 2 loaded cores, and a full-suite run once
+        # took more than 5 s for rnn_prediction.
+        status = proc.interrupt(timeout=20.0)
     assert status == 0, 'exit status %r\n%s' % (status, proc.output())
 
 

@@ -21,7 +21,8 @@ from test_executables import _command  # noqa: E402
 from conftest import next_domain_id  # noqa: E402
 from waam_common import qos  # noqa: E402
 from waam_common.bag_types import waam_typestore  # noqa: E402
-from waam_controller.replay import BagError, plan_replay, replay  # noqa: E402
+from waam_controller.replay import (  # noqa: E402
+    BagError, plan_replay, replay, wait_for_subscribers)
 from waam_interfaces.msg import ModelPrediction  # noqa: E402
 
 N = 12
@@ -77,9 +78,16 @@ def test_foreign_bag_replays_through_the_prediction_node(tmp_path, model_path):
     rclpy.init(context=ctx, domain_id=domain)
     node = Node('replay_probe', context=ctx)
     got = []
-    node.create_subscription(ModelPrediction, 'prediction', got.append, qos.CONTROL)
+    sub = node.create_subscription(ModelPrediction, 'prediction', got.append, qos.CONTROL)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
+    # The predictions are volatile: the probe must have matched the node's publisher
+    # before the replay makes it publish (the replay itself waits for the node's
+    # subscriptions).
+    end = time.monotonic() + 30.0
+    while sub.get_publisher_count() < 1 and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    assert sub.get_publisher_count() >= 1, proc.output()
     logs = []
     old = os.environ.get('ROS_DOMAIN_ID')
     os.environ.update(ros_env(domain))
@@ -108,6 +116,34 @@ def test_foreign_bag_replays_through_the_prediction_node(tmp_path, model_path):
     assert all(p.valid and p.model_version == 3 for p in got)
     assert got[0].header.stamp.sec == 100
     assert status == 0
+
+
+class _Pub:
+    """Stands in for an rclpy publisher: matched after `after` polls."""
+
+    def __init__(self, after):
+        self.after, self.polls = after, 0
+
+    def get_subscription_count(self):
+        self.polls += 1
+        return 1 if self.after is not None and self.polls > self.after else 0
+
+
+def test_replay_waits_for_subscribers_then_gives_up_naming_the_topic():
+    logs = []
+    t0 = time.monotonic()
+    missing = wait_for_subscribers(None, {'/a': _Pub(3), '/b': _Pub(5)}, 0.0, 5.0,
+                                   logs.append, poll=0.01)
+    assert missing == [] and logs == []
+    assert time.monotonic() - t0 < 4.0     # returned once matched, not at the timeout
+    pubs = {'/a': _Pub(0), '/never': _Pub(None)}
+    missing = wait_for_subscribers(None, pubs, 0.0, 0.3, logs.append, poll=0.01)
+    assert missing == ['/never']
+    assert len(logs) == 1 and '/never' in logs[0] and '/a' not in logs[0]
+    # the start delay is kept even when everything matched at once
+    t0 = time.monotonic()
+    wait_for_subscribers(None, {'/a': _Pub(0)}, 0.3, 5.0, logs.append, poll=0.01)
+    assert time.monotonic() - t0 >= 0.3
 
 
 def test_broken_bags_are_refused(tmp_path):

@@ -56,9 +56,39 @@ def plan_replay(path: str, topics=None, exclude=DEFAULT_EXCLUDE, remaps=None):
     return reader, plan, skipped
 
 
+def wait_for_subscribers(node, pubs: dict, start_delay: float, match_timeout: float,
+                         log=print, poll: float = 0.05) -> list:
+    """Wait at least `start_delay` s, then until every publisher in `pubs` ({topic:
+    publisher}) has matched a subscription, for at most `match_timeout` s in all.
+
+    Messages sent before discovery has matched a subscriber are lost for good (volatile
+    topics), and discovery takes longer on a loaded machine, so a fixed delay alone drops
+    the start of the bag there. Returns the topics still without a subscriber (logged);
+    the replay goes on without them.
+    """
+    t0 = time.monotonic()
+    deadline = t0 + max(start_delay, match_timeout)
+    while True:
+        missing = sorted(t for t, pub in pubs.items() if pub.get_subscription_count() < 1)
+        now = time.monotonic()
+        if (not missing and now - t0 >= start_delay) or now >= deadline:
+            break
+        time.sleep(poll)
+    if missing:
+        log('replay: no subscriber after %.1f s on %s; replaying without one'
+            % (time.monotonic() - t0, ', '.join(missing)))
+    return missing
+
+
 def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = False,
-           clock: bool = True, start_delay: float = 1.0, log=print) -> int:
-    """Play the bag; returns the number of messages published."""
+           clock: bool = True, start_delay: float = 1.0, log=print,
+           match_timeout: float = 10.0) -> int:
+    """Play the bag; returns the number of messages published.
+
+    Playback starts after `start_delay` s, or later, once every replayed topic has
+    matched a subscriber, waiting at most `match_timeout` s for them
+    (:func:`wait_for_subscribers`).
+    """
     import rclpy
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
@@ -78,7 +108,8 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
     conns = [c for c in reader.connections if c.topic in plan]
     sent = 0
     try:
-        time.sleep(start_delay)  # let subscribers match
+        wait_for_subscribers(node, {out: pubs[t] for t, (out, _, _) in plan.items()},
+                             start_delay, match_timeout, log)
         while True:
             wall0 = bag0 = None
             for conn, stamp, raw in reader.messages(connections=conns):
@@ -119,6 +150,8 @@ def add_replay_parser(sub):
                    help='publish topic FROM as TO')
     p.add_argument('--loop', action='store_true', help='start over at the end')
     p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    p.add_argument('--match-timeout', type=float, default=10.0,
+                   help='s to wait for a subscriber on every replayed topic before playing')
     p.set_defaults(func=cmd_replay)
     return p
 
@@ -134,8 +167,12 @@ def cmd_replay(args) -> int:
     if args.rate <= 0:
         print('waam replay: --rate must be > 0', file=sys.stderr)
         return 2
+    if not args.match_timeout >= 0:
+        print('waam replay: --match-timeout must be >= 0 s', file=sys.stderr)
+        return 2
     try:
-        n = replay(args.bag, args.rate, args.topics, remaps, args.loop, not args.no_clock)
+        n = replay(args.bag, args.rate, args.topics, remaps, args.loop, not args.no_clock,
+                   match_timeout=args.match_timeout)
     except BagError as err:
         print('waam replay: %s' % err, file=sys.stderr)
         return 1
