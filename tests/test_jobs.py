@@ -32,6 +32,24 @@ def test_campaign_wall_trains(tmp_path):
     assert v_t.max() - v_t.min() > 0.001  # the program varies the torch speed in the layer
 
 
+def test_in_process_campaign_writes_a_csv_that_trains(tmp_path):
+    out = tmp_path / 'campaign'
+    code, log = waam('campaign', '--in-process', '--walls', '3', '10', '--layers', '2',
+                     '--dwell', '5', '--out', str(out), '--json', str(tmp_path / 'c.json'))
+    assert code == 0, log
+    summary = json.load(open(tmp_path / 'c.json'))
+    assert [w['layers_done'] for w in summary['walls']] == [2, 2]
+    assert summary['csv'] == str(out / 'campaign.csv') and not (out / 'bags').exists()
+    from waam_model.core.dataset import read_csv
+    seqs = read_csv(summary['csv'])
+    assert sorted({q.build for q in seqs}) == sorted(w['build_id'] for w in summary['walls'])
+    assert [q.layer for q in seqs] == [0, 1, 0, 1]
+    code, log = waam('train', summary['csv'], '--epochs', '3', '--no-progress',
+                     '--out', str(tmp_path / 'train'))
+    assert code == 0, log
+    assert (tmp_path / 'train' / 'rnn16.pt').exists() and 'loglog' in log
+
+
 def test_experiment_writes_bags_table_and_report(tmp_path):
     out = tmp_path / 'exp'
     code, log = waam('experiment', '--strategies', 'baseline,rnn', '--layers', '1',

@@ -323,6 +323,8 @@ def cmd_campaign(args) -> int:
     walls = campaign(n_levels=args.levels, n_layers=args.layers, seed=args.seed)
     if args.walls:
         walls = [w for w in walls if w.wall in set(args.walls)]
+    if args.in_process:
+        return _campaign_in_process(args, run_dir, walls)
     goals = []
     for w in walls:
         layer, frac, v_t, v_w = w.arrays()
@@ -346,6 +348,34 @@ def cmd_campaign(args) -> int:
         with open(args.json, 'w') as f:
             json.dump(summary, f, indent=2)
     return 0 if all(r['success'] for r in results) else 1
+
+
+def _campaign_in_process(args, run_dir: str, walls) -> int:
+    """`waam campaign --in-process`: the walls on the in-process plant, one CSV file."""
+    from waam_controller.core.campaign import run_in_process
+    from waam_model.core.dataset import write_csv
+    rows = []
+    t0 = time.perf_counter()
+    last = [t0]
+
+    def progress(w, seqs):
+        now = time.perf_counter()
+        rows.append({'build_id': w.build_id, 'wire_feed_rate': w.wire_feed_rate,
+                     'vpd': w.vpd, 'layers_done': len(seqs), 'success': True,
+                     'wall_time': now - last[0]})
+        last[0] = now
+        print('%-28s %10.1f %6.2f %7d' % (w.build_id, w.wire_feed_rate * MM, w.vpd, len(seqs)),
+              flush=True)
+
+    print('%-28s %10s %6s %7s' % ('wall', 'v_W[mm/s]', 'VPD', 'layers'))
+    seqs = run_in_process(walls, dwell=args.dwell, seed=args.seed, progress=progress)
+    csv_path = write_csv(os.path.join(run_dir, 'campaign.csv'), seqs)
+    print('%d layers in %s (%.0f s); train with: waam train %s --out <dir>'
+          % (len(seqs), csv_path, time.perf_counter() - t0, csv_path))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump({'run_dir': run_dir, 'csv': str(csv_path), 'walls': rows}, f, indent=2)
+    return 0
 
 
 STRATEGY_ORDER = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
@@ -445,6 +475,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument('--dwell', type=float, default=45.0, help='s, inter-layer wait (sim time)')
     p.add_argument('--timeout', type=float, default=3600.0, help='s (wall) per wall')
     p.add_argument('--storage', default='sqlite3', choices=('sqlite3', 'mcap'))
+    p.add_argument('--in-process', action='store_true',
+                   help='build the walls on the in-process plant (no graph, no scanner, '
+                        'seconds per wall) and write <out>/campaign.csv instead of bags')
     p.add_argument('--json', default=None, metavar='PATH', help='write the summary as JSON')
     p.set_defaults(func=cmd_campaign)
     from waam_model.tools import add_ablation_parser, add_train_parser

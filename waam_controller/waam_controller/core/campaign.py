@@ -6,9 +6,13 @@ v_W / VPD_wall by steps and ramps that excite the bead dynamics. The paper keeps
 constant per wall; we add small v_W steps within some layers (`feed_step`), because a
 model that never saw v_W move within a layer cannot know its dynamic response (its
 Jacobian column for v_W is what the controller uses).
+
+`run_in_process` runs the same programs on the plant in process (no ROS, no scanner):
+seconds per wall instead of minutes, so a campaign of tall walls, whose later layers see
+the heat that accumulates over a build, is affordable on a laptop.
 """
 from dataclasses import dataclass
-from typing import List
+from typing import Callable, List, Optional
 
 import numpy as np
 
@@ -76,3 +80,52 @@ def campaign(n_levels: int = 21, n_layers: int = 3, seed: int = 0, length: float
             layers.append(LayerProgram(i, np.array(f), np.array(v_t), np.array(v_wl)))
         walls.append(WallProgram(j, float(v_w), float(vpd), layers))
     return walls
+
+
+def program_input(program: LayerProgram, direction: int, length: float):
+    """The input function of one layer: (v_T, v_W) at torch position s [m]."""
+    def inputs(s: float):
+        f = s / length if direction > 0 else (length - s) / length
+        return (float(np.interp(f, program.fraction, program.torch_speed)),
+                float(np.interp(f, program.fraction, program.wire_feed_rate)))
+    return inputs
+
+
+def run_in_process(walls: List[WallProgram], dwell: float = 45.0, seed: int = 0,
+                   plant_factory: Optional[Callable] = None,
+                   progress: Optional[Callable] = None) -> list:
+    """Build every wall of a campaign on the in-process plant; its layers as sequences.
+
+    Each wall starts on a fresh plant (reset with `seed` + the wall index) and is built
+    back and forth with the wall's programs and `dwell` s between layers. A layer's
+    sequence holds, for every control period, the torch position at its end, the inputs
+    applied and the bead the plant laid there (its final dh(s), w(s) maps sampled at
+    that position): the data a scanner records, without its noise, dropouts or
+    trailing offset. Returns `waam_model.core.dataset.Sequence` objects, build id
+    `WallProgram.build_id`. `progress(wall, sequences)` is called after each wall.
+    """
+    from waam_model.core.dataset import Sequence
+    from waam_sim_hw.core.build import run_open_loop_build
+    from waam_sim_hw.core.plant import ThinWallPlant
+    from waam_sim_hw.core.robot import RobotParams, SimRobot
+
+    out = []
+    for w in walls:
+        plant = plant_factory() if plant_factory is not None else ThinWallPlant.from_preset(None)
+        length = float(plant.length)
+        fns = [program_input(p, 1 if i % 2 == 0 else -1, length)
+               for i, p in enumerate(w.layers)]
+        res = run_open_loop_build(plant, SimRobot(RobotParams(length=length)),
+                                  n_layers=len(w.layers), dwell=dwell, seed=seed + w.wall,
+                                  input_fn=lambda layer, k, s: fns[layer](s))
+        seqs = []
+        for rec, dh_map, w_map in zip(res.layers, res.layer_height_maps,
+                                      res.layer_width_maps):
+            y = np.stack([np.interp(rec.s, res.s_grid, dh_map),
+                          np.interp(rec.s, res.s_grid, w_map)], axis=1)
+            seqs.append(Sequence(w.build_id, rec.layer, rec.direction, rec.s,
+                                 np.stack([rec.v_T, rec.v_W], axis=1), y))
+        out.extend(seqs)
+        if progress is not None:
+            progress(w, seqs)
+    return out
