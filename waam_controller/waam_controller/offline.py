@@ -8,13 +8,13 @@ into that file unchanged:
     waam offline --strategies baseline,rnn --set weights=1,0.3 \\
         --sweep regularisation='0.01,0.1;0.1,0.01'
 
-A 25-layer build takes 3-10 s (rnn_adaptive: ~35 s, it fine-tunes after every layer; 2 cores
-beside a graph build).
+A 25-layer build takes 3-10 s (rnn_adaptive: ~10 s with the offset adapter, ~35 s fitting
+every weight; 2 cores).
 For the model strategies it also prints how the controller settles against its own model
 alone with a constant target (`core.closed_loop.model_loop_response`): with the paper's
-regularisation the shipped RNN settles in about 5 s and overshoots (crossing its final v_T
-4 times), with 0.1 on v_T it settles in 0.2 s, with the width weighted 0.3 (config/tuned)
-in about 5 s without crossing it.
+Table the shipped RNN settles in 4.8 s crossing its final v_T twice; with alpha = 1 it
+crosses it 4 times; with the width weighted 0.3 (config/tuned) it settles in 3.9 s
+without crossing it.
 The graph (`waam experiment`) remains the reference: it adds the scanner, the feeder's
 quantisation and the timing of the real node graph.
 """
