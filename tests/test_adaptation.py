@@ -1,5 +1,5 @@
 """RNN-adaptive through the real node graph: a model whose layer-height prediction is off by
-0.5 mm is fine-tuned on layer 0 by the model adapter, the new version is announced, and the
+1 mm is fine-tuned on layer 0 by the model adapter, the new version is announced, and the
 prediction node and the controller use it from the first period of layer 1."""
 import json
 import os
@@ -13,7 +13,11 @@ from test_graph_build import check_commands, read_bag, run_build  # noqa: E402
 from waam_model.core.io import load_model, save_model  # noqa: E402
 from waam_model.defaults import DEFAULT_RNN, resolve  # noqa: E402
 
-OFFSET = 0.0005  # m added to the shipped model's layer-height prediction
+# m added to the shipped model's layer-height prediction: large against the model's own
+# error on a cold 2-layer wall (the shipped model, trained on walls up to 12 layers, is
+# ~0.3 mm low on layer 0 and ~0.15 mm low on layer 1 in process), so what is checked is
+# the adapter removing an offset, whatever the shipped model's own bias
+OFFSET = 0.001
 
 
 @pytest.fixture(scope='module')
@@ -46,9 +50,10 @@ def test_fine_tuned_version_is_active_from_the_next_layer(adaptive):
 
 
 def test_fine_tuning_removes_most_of_the_prediction_offset(adaptive):
-    """Layer 0 is predicted 0.5 mm too high. On layer 1 (a different layer: 5 s of dwell,
-    on top of layer 0) the version fitted on layer 0 predicts the recorded layer height at
-    least 0.3 mm better than the version it replaced would have on the same inputs."""
+    """Layer 0 is predicted 1 mm too high. On layer 1 (a different layer: 5 s of dwell,
+    on top of layer 0) the version fitted on layer 0 predicts the recorded layer height
+    with less than half the error of the version it replaced, and at least 0.4 mm better,
+    on the same inputs."""
     import numpy as np
     from waam_model.conversions import record_to_sequence
     from waam_model.core.fastpath import OnlinePredictor
@@ -62,7 +67,8 @@ def test_fine_tuning_removes_most_of_the_prediction_offset(adaptive):
         yhat = OnlinePredictor.from_model(load_model(path)[0]).simulate(q.u)
         dh_err.append(float(np.nanmean(np.abs(yhat[:, 0] - q.y[:, 0]))))
     recorded = [x['dh_prediction_mae'] for x in result['layers']]
-    assert recorded[0] > 0.6 * OFFSET   # the shipped model is itself ~0.1 mm low on layer 0
+    assert recorded[0] > 0.5 * OFFSET   # the offset shows in what the node predicted
     assert recorded[0] == pytest.approx(dh_err[0], abs=5e-5)   # the node predicted the same
     assert recorded[1] == pytest.approx(dh_err[2], abs=5e-5)
-    assert dh_err[1] - dh_err[2] > 0.6 * OFFSET
+    assert dh_err[2] < 0.5 * dh_err[1], dh_err
+    assert dh_err[1] - dh_err[2] > 0.4 * OFFSET, dh_err
