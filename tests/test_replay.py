@@ -132,17 +132,17 @@ class _Pub:
 def test_replay_waits_for_subscribers_then_gives_up_naming_the_topic():
     logs = []
     t0 = time.monotonic()
-    missing = wait_for_subscribers(None, {'/a': _Pub(3), '/b': _Pub(5)}, 0.0, 5.0,
+    missing = wait_for_subscribers({'/a': _Pub(3), '/b': _Pub(5)}, 0.0, 5.0,
                                    logs.append, poll=0.01)
     assert missing == [] and logs == []
     assert time.monotonic() - t0 < 4.0     # returned once matched, not at the timeout
     pubs = {'/a': _Pub(0), '/never': _Pub(None)}
-    missing = wait_for_subscribers(None, pubs, 0.0, 0.3, logs.append, poll=0.01)
+    missing = wait_for_subscribers(pubs, 0.0, 0.3, logs.append, poll=0.01)
     assert missing == ['/never']
     assert len(logs) == 1 and '/never' in logs[0] and '/a' not in logs[0]
     # the start delay is kept even when everything matched at once
     t0 = time.monotonic()
-    wait_for_subscribers(None, {'/a': _Pub(0)}, 0.3, 5.0, logs.append, poll=0.01)
+    wait_for_subscribers({'/a': _Pub(0)}, 0.3, 5.0, logs.append, poll=0.01)
     assert time.monotonic() - t0 >= 0.3
 
 

@@ -56,7 +56,7 @@ def plan_replay(path: str, topics=None, exclude=DEFAULT_EXCLUDE, remaps=None):
     return reader, plan, skipped
 
 
-def wait_for_subscribers(node, pubs: dict, start_delay: float, match_timeout: float,
+def wait_for_subscribers(pubs: dict, start_delay: float, match_timeout: float,
                          log=print, poll: float = 0.05) -> list:
     """Wait at least `start_delay` s, then until every publisher in `pubs` ({topic:
     publisher}) has matched a subscription, for at most `match_timeout` s in all.
@@ -108,7 +108,7 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
     conns = [c for c in reader.connections if c.topic in plan]
     sent = 0
     try:
-        wait_for_subscribers(node, {out: pubs[t] for t, (out, _, _) in plan.items()},
+        wait_for_subscribers({out: pubs[t] for t, (out, _, _) in plan.items()},
                              start_delay, match_timeout, log)
         while True:
             wall0 = bag0 = None

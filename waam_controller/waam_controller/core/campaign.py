@@ -16,6 +16,8 @@ from typing import Callable, List, Optional
 
 import numpy as np
 
+from .targets import layer_direction
+
 VPD_NOMINAL = 0.0635 / 0.0075  # v_W / v_T at u*
 
 
@@ -103,6 +105,12 @@ def run_in_process(walls: List[WallProgram], dwell: float = 45.0, seed: int = 0,
     that position): the data a scanner records, without its noise, dropouts or
     trailing offset. Returns `waam_model.core.dataset.Sequence` objects, build id
     `WallProgram.build_id`. `progress(wall, sequences)` is called after each wall.
+
+    Unlike the graph campaign (`ProgramStrategy` in the geometry controller), the inputs
+    are applied as programmed, without the controller's rate limits, and read at the
+    position where the period starts: in the 12-layer campaign of the shipped model 0.67 %
+    of the periods step v_T by more than 2 mm/s (at most 8 mm/s) and 0.18 % step v_W by
+    more than 4.23 mm/s.
     """
     from waam_model.core.dataset import Sequence
     from waam_sim_hw.core.build import run_open_loop_build
@@ -113,7 +121,7 @@ def run_in_process(walls: List[WallProgram], dwell: float = 45.0, seed: int = 0,
     for w in walls:
         plant = plant_factory() if plant_factory is not None else ThinWallPlant.from_preset(None)
         length = float(plant.length)
-        fns = [program_input(p, 1 if i % 2 == 0 else -1, length)
+        fns = [program_input(p, layer_direction(i), length)
                for i, p in enumerate(w.layers)]
         res = run_open_loop_build(plant, SimRobot(RobotParams(length=length)),
                                   n_layers=len(w.layers), dwell=dwell, seed=seed + w.wall,
