@@ -292,7 +292,7 @@ def test_sequencer_killed_between_layers_resumes_the_build(graph_run):
     check_commands(topics, 'baseline')
     layers = sorted(m.stats.layer for _, m in topics['/layer_record'])
     assert layers == [0, 1]
-    assert codes['build_sequencer'] == 0
+    assert codes['build_sequencer'] == 0, g.graph.read_log('build_sequencer')[-4000:]
 
 
 def test_prediction_node_killed_mid_layer_and_restarted(graph_run):

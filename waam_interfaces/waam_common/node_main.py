@@ -1,10 +1,32 @@
 """The Jazzy main(): init, spin, clean shutdown on SIGINT, clear exit on a bad parameter."""
 import sys
+import time
+from typing import Optional
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from waam_common.params import ParameterError
+
+#: s, longest wait for a shutdown in progress to show in rclpy.ok()
+SHUTDOWN_GRACE_S = 2.0
+
+
+def shutting_down(ok=rclpy.ok, grace: Optional[float] = None, poll: float = 0.01) -> bool:
+    """True if the context is shut down now or within `grace` seconds (default
+    SHUTDOWN_GRACE_S).
+
+    rclpy shuts the contexts down on SIGINT in a thread of its own, and rcl shuts the
+    middleware down before it marks the context invalid: in between, a publish or a take
+    fails with an RCLError while rclpy.ok() still answers True. An error raised by a
+    shutdown in progress is told from a real one by waiting for the context to follow.
+    """
+    end = time.monotonic() + (SHUTDOWN_GRACE_S if grace is None else grace)
+    while ok():
+        if time.monotonic() >= end:
+            return False
+        time.sleep(poll)
+    return True
 
 
 def run_node(factory, args=None, executor_factory=None) -> int:
@@ -36,8 +58,8 @@ def run_node(factory, args=None, executor_factory=None) -> int:
     except RuntimeError:
         # SIGINT shuts the context down while a callback takes a message or a timer
         # publishes (rclpy's RCLError, "the publisher's context is invalid"): only a
-        # failure while the context is still up is a real error.
-        if rclpy.ok():
+        # failure while the context stays up is a real error.
+        if not shutting_down():
             raise
     finally:
         if node is not None:

@@ -1,0 +1,47 @@
+"""run_node, the main() of every node: a RuntimeError raised by a shutdown in progress
+ends the node cleanly (status 0); the same error while the context stays up is raised."""
+import threading
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+from rclpy.node import Node  # noqa: E402
+
+from waam_common import node_main  # noqa: E402
+from waam_common.node_main import run_node, shutting_down  # noqa: E402
+
+
+def test_shutting_down_waits_for_the_context_to_follow():
+    t0 = time.monotonic()
+    assert shutting_down(lambda: time.monotonic() < t0 + 0.2, grace=2.0)
+    assert time.monotonic() - t0 < 1.0
+    assert not shutting_down(lambda: True, grace=0.2)
+    assert shutting_down(lambda: False, grace=0.0)
+
+
+class Failing(Node):
+    """Raises a RuntimeError from its first timer callback; with `shutdown_after`, a
+    thread shuts the context down that many seconds later (rclpy's SIGINT thread)."""
+
+    def __init__(self, shutdown_after=None):
+        super().__init__('run_node_probe')
+        self.shutdown_after = shutdown_after
+        self.create_timer(0.05, self._tick)
+
+    def _tick(self):
+        if self.shutdown_after is not None:
+            threading.Timer(self.shutdown_after, rclpy.try_shutdown).start()
+        raise RuntimeError('publish failed: context is shutting down')
+
+
+def test_error_during_a_shutdown_in_progress_ends_cleanly():
+    assert run_node(lambda: Failing(shutdown_after=0.3), args=[]) == 0
+    assert not rclpy.ok()
+
+
+def test_error_while_the_context_stays_up_is_raised(monkeypatch):
+    monkeypatch.setattr(node_main, 'SHUTDOWN_GRACE_S', 0.3)
+    with pytest.raises(RuntimeError, match='context is shutting down'):
+        run_node(Failing, args=[])
+    assert not rclpy.ok()   # torn down all the same
