@@ -24,12 +24,16 @@ class Failing(Node):
     """Raises a RuntimeError from its first timer callback; with `shutdown_after`, a
     thread shuts the context down that many seconds later (rclpy's SIGINT thread)."""
 
-    def __init__(self, shutdown_after=None):
+    def __init__(self, shutdown_after=None, on_tick=None):
         super().__init__('run_node_probe')
         self.shutdown_after = shutdown_after
+        self.on_tick = on_tick
         self.create_timer(0.05, self._tick)
 
     def _tick(self):
+        if self.on_tick is not None:
+            self.on_tick()
+            return
         if self.shutdown_after is not None:
             threading.Timer(self.shutdown_after, rclpy.try_shutdown).start()
         raise RuntimeError('publish failed: context is shutting down')
@@ -45,3 +49,17 @@ def test_error_while_the_context_stays_up_is_raised(monkeypatch):
     with pytest.raises(RuntimeError, match='context is shutting down'):
         run_node(Failing, args=[])
     assert not rclpy.ok()   # torn down all the same
+
+
+def test_shutdown_raced_by_the_signal_thread_ends_cleanly(monkeypatch):
+    """rclpy's SIGINT thread shuts the context down while run_node's own try_shutdown
+    does: the loser gets "rcl_shutdown already called" (ros2/rclpy#1352)."""
+    real = rclpy.try_shutdown
+
+    def raced():
+        real()
+        raise RuntimeError('failed to shutdown: rcl_shutdown already called on the given '
+                           'context')
+    monkeypatch.setattr(node_main.rclpy, 'try_shutdown', raced)
+    assert run_node(lambda: Failing(shutdown_after=None, on_tick=real), args=[]) == 0
+    assert not rclpy.ok()

@@ -65,5 +65,11 @@ def run_node(factory, args=None, executor_factory=None) -> int:
         if node is not None:
             for n in list(getattr(node, 'children', ())) + [node]:
                 n.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except RuntimeError:
+            # rclpy's SIGINT thread and this one both found the context up and both
+            # called rcl_shutdown ("rcl_shutdown already called", ros2/rclpy#1352)
+            if not shutting_down():
+                raise
     return 0
