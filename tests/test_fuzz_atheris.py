@@ -12,7 +12,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 TARGETS = os.path.join(HERE, 'fuzz', 'fuzz_targets.py')
 
 
-@pytest.mark.parametrize('target,runs', [('profile', 20000), ('controller', 3000)])
+@pytest.mark.parametrize('target,runs', [('profile', 100000), ('controller', 15000)])
 def test_atheris_target(target, runs, tmp_path, capsys):
     proc = subprocess.run([sys.executable, TARGETS, target, '-runs=%d' % runs, '-seed=1',
                            '-max_len=4096', '-artifact_prefix=%s/' % tmp_path],

@@ -2,8 +2,8 @@
 controller core: whatever bytes come in, no exception escapes, no invalid geometry is
 reported as valid, and no command leaves its bounds or rate limits.
 
-    python tests/fuzz/fuzz_targets.py profile -runs=20000 -seed=1
-    python tests/fuzz/fuzz_targets.py controller -runs=5000 -seed=1
+    python tests/fuzz/fuzz_targets.py profile -runs=100000 -seed=1
+    python tests/fuzz/fuzz_targets.py controller -runs=15000 -seed=1
 
 An invariant violation raises, which atheris reports as a crash (exit status != 0) with the
 input that caused it. `tests/test_fuzz_atheris.py` runs both with a fixed seed in CI.
@@ -14,8 +14,11 @@ import warnings
 
 import atheris
 
-with atheris.instrument_imports():
-    import numpy as np
+import numpy as np  # noqa: E402  (not instrumented: the coverage that guides is ours)
+
+# only our packages are instrumented: instrumenting numpy and what it pulls in took most
+# of the run's minutes and added edges that say nothing about our code
+with atheris.instrument_imports(include=['waam_controller', 'waam_scanner']):
     from waam_controller.core.qp import ControllerConfig
     from waam_controller.core.strategies import make_strategy, TickContext
     from waam_scanner.core import extract_geometry, Geometry, INVALID_REASONS
