@@ -159,8 +159,10 @@ def test_model_loop_response_tells_ringing_from_damping(models):
 
 def test_tuned_parameter_folder_keeps_the_paper_table(models):
     """config/tuned/geometry_controller.yaml (for --params-dir) is the paper's file with the
-    two settings its Table does not give, W = diag(1, 0.3) and a VPD band around u*: a valid
-    configuration whose loop with the shipped RNN settles faster and overshoots less."""
+    one setting its Table does not give, W = diag(1, 2): a valid configuration that, in a
+    25-layer build in process with the shipped RNN, keeps every layer's mean width within
+    7 mm (W = I: 12 layers beyond it, up to 7.7 mm for w* = 5.2 mm) and lowers both SDs
+    (seed 0: height 0.285 against 0.313 mm, width 0.205 against 0.374 mm)."""
     from waam_controller.graph import config_path, read_node_params
     paper = read_node_params(config_path('waam_controller:geometry_controller.yaml'))
     tuned_path = config_path('waam_controller:geometry_controller.yaml',
@@ -169,17 +171,16 @@ def test_tuned_parameter_folder_keeps_the_paper_table(models):
     assert tuned_path.endswith(os.path.join('tuned', 'geometry_controller.yaml'))
     tuned = read_node_params(tuned_path)
     assert set(tuned) == set(paper)
-    assert {k for k in paper if tuned[k] != paper[k]} == {'weights', 'vpd_band'}
-    assert tuned['weights'] == [1.0, 0.3] and paper['weights'] == [1.0, 1.0]
-    lo, hi = tuned['vpd_band']
-    u_star = paper['nominal_input']
-    assert lo < u_star[1] / u_star[0] < hi and paper['vpd_band'] == [0.0, 0.0]
-    cfg = ControllerConfig.from_node_params(tuned).validate()
+    assert {k for k in paper if tuned[k] != paper[k]} == {'weights'}
+    assert tuned['weights'] == [1.0, 2.0] and paper['weights'] == [1.0, 1.0]
     model, _ = models
-    tuned_loop = model_loop_response('rnn', cfg, model)
-    paper_loop = model_loop_response('rnn', ControllerConfig.from_node_params(paper).validate(),
-                                     model)
-    # faster and without overshooting back and forth (with W = I the shipped model's loop
-    # settles in 4.8 s crossing its final v_T twice; tuned: 3.9 s, no crossing)
-    assert tuned_loop.settling_time < paper_loop.settling_time
-    assert tuned_loop.crossings < paper_loop.crossings
+    runs = {name: simulate_build('rnn', ControllerConfig.from_node_params(p).validate(),
+                                 model=model, n_layers=25, seed=0)
+            for name, p in (('paper', paper), ('tuned', tuned))}
+    widths = {name: np.array([tr.y[:, 1].mean() for tr in r.layers])
+              for name, r in runs.items()}
+    assert np.sum(widths['paper'] > 0.007) >= 5
+    assert np.all(widths['tuned'] < 0.007)
+    sd = {name: r.summary for name, r in runs.items()}
+    assert sd['tuned']['mean_width_sd'] < 0.7 * sd['paper']['mean_width_sd']
+    assert sd['tuned']['mean_height_sd'] < sd['paper']['mean_height_sd']

@@ -5,7 +5,7 @@ strategy and each point of an optional parameter sweep, and prints the layer-ave
 table. Parameter names are those of geometry_controller.yaml, so a setting found here goes
 into that file unchanged:
 
-    waam offline --strategies baseline,rnn --set weights=1,0.3 \\
+    waam offline --strategies baseline,rnn --set weights=1,2 \\
         --sweep regularisation='0.01,0.1;0.1,0.01'
 
 A 25-layer build takes 3-10 s (rnn_adaptive: ~10 s with the offset adapter, ~35 s fitting
@@ -13,8 +13,9 @@ every weight; 2 cores).
 For the model strategies it also prints how the controller settles against its own model
 alone with a constant target (`core.closed_loop.model_loop_response`): with the paper's
 Table the shipped RNN settles in 4.8 s crossing its final v_T twice; with alpha = 1 it
-crosses it 4 times; with the width weighted 0.3 (config/tuned) it settles in 3.9 s
-without crossing it.
+crosses it 4 times; with the width weighted 2 (config/tuned) it settles in 7.6 s
+crossing it 6 times, and yet lays the lower height and width SDs in a build (the loop
+response has no plant and a constant target: it shows damping, not tracking).
 The graph (`waam experiment`) remains the reference: it adds the scanner, the feeder's
 quantisation and the timing of the real node graph.
 """

@@ -1,16 +1,17 @@
-# The geometry controller tuned in simulation for the shipped size-16 RNN on the default
-# simulated cell, as the paper tuned its parameters for its model. Every value of the
-# paper's Table is kept (Lambda, rate limits, bounds, alpha, targets); the two settings the
-# Table does not give are set here:
-# - W = diag(1, 0.3): with W = I the one-step QP, which moves v_T much more than v_W,
-#   follows the width, and the width answers v_T through the wall temperature with a lag of
-#   ~2 s: the controller and the model ring (v_T swings 3.3 mm/s for ~15 s against the
-#   model alone, `waam offline`) and the height is left to the baseline's drift. With the
-#   width weighted 0.3 the loop settles in ~5 s and the height is what it regulates.
-# - vpd_band = [5, 13] (v_W / v_T; u* has 8.5): without it a fine-tuned model that is
-#   wrong far from u* can chase the height down to v_T = 2 mm/s at constant v_W, a VPD of
-#   32 and an 8 mm wide bead (measured in one RNN-adaptive build, seed 1, when the adapter
-#   fine-tuned every weight; it now fits the output offset by default, model_adapter.yaml).
+# The geometry controller tuned in simulation for the shipped size-16 RNN (trained on the
+# tall-wall campaign) on the default simulated cell, as the paper tuned its parameters for
+# its model. Every value of the paper's Table is kept (Lambda, rate limits, bounds, alpha,
+# targets); the one setting the Table does not give is set here:
+# - W = diag(1, 2): with W = I the one-step QP trades the dh error against the w error, and
+#   on the hot half of a 25-layer build, where the wall is short of height, it gives the
+#   width away: from layer 13 the plain RNN slows to v_T ~ 4 mm/s and lays 7.6 mm beads
+#   for w* = 5.2 mm (12 of 25 layers wider than 7 mm). With the width weighted 2 no layer
+#   is wider than 7 mm, and in process (`waam offline`, seeds 0 / 1 / 2) the height SD
+#   falls from 0.31 to 0.28-0.29 mm and the width SD from 0.37 to 0.20-0.22 mm; the wall
+#   ends 41.1 mm high instead of 44.1 (target 45.0; the baseline 40.6).
+# The VPD band stays off: with W = diag(1, 2) it added 0.015 mm of height SD (seed 0).
+# (The previous tuned file, W = diag(1, 0.3) and a VPD band [5, 13], was chosen for the
+# previous, cold-wall model; with the shipped model it widens 17 layers beyond 7 mm.)
 # Use the folder with --params-dir, e.g.
 #   waam experiment --params-dir install/waam_controller/share/waam_controller/config/tuned
 # Measured figures: README, "Controller results".
@@ -21,7 +22,7 @@ geometry_controller:
     use_sim_time: true
     strategy: 'rnn'  # strategy used when the layer plan names none
     regularisation: [0.01, 0.1]  # Lambda = diag(l_vT, l_vW), dimensionless
-    weights: [1.0, 0.3]  # W = diag(w_dh, w_w), dimensionless (tuned; the paper gives none)
+    weights: [1.0, 2.0]  # W = diag(w_dh, w_w), dimensionless (tuned; the paper gives none)
     max_increment: [0.002, 0.00423]  # m/s, |u_k - u_{k-1}| limit per step
     input_min: [0.002, 0.0212]  # m/s, lower bounds of [v_T, v_W]
     input_max: [0.015, 0.1058]  # m/s, upper bounds of [v_T, v_W]
@@ -29,7 +30,7 @@ geometry_controller:
     control_rate: 10.0  # Hz, control periods per second
     target: [0.0018, 0.0052]  # m, nominal [dh*, w*] (the plan overrides w*)
     nominal_input: [0.0075, 0.0635]  # m/s, u* = [v_T*, v_W*]
-    vpd_band: [5.0, 13.0]  # v_W/v_T band [min, max] kept by the QP ([0, 0]: off; tuned)
+    vpd_band: [0.0, 0.0]  # v_W/v_T band [min, max] kept by the QP ([0, 0]: off)
     fallback: 'hold'  # what a fault falls back to
     loglog_path: ''  # log-log coefficients (JSON); "": the shipped ones
     max_layer_height_target: 0.004  # m, cap on dh* per step
