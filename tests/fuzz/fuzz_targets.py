@@ -14,7 +14,7 @@ import warnings
 
 import atheris
 
-import numpy as np  # noqa: E402  (not instrumented: the coverage that guides is ours)
+import numpy as np
 
 # only our packages are instrumented: instrumenting numpy and what it pulls in took most
 # of the run's minutes and added edges that say nothing about our code
