@@ -1,7 +1,6 @@
 """run_node, the main() of every node: a RuntimeError raised by a shutdown in progress
 ends the node cleanly (status 0); the same error while the context stays up is raised."""
 import threading
-import time
 
 import pytest
 
@@ -13,9 +12,14 @@ from waam_common.node_main import run_node, shutting_down  # noqa: E402
 
 
 def test_shutting_down_waits_for_the_context_to_follow():
-    t0 = time.monotonic()
-    assert shutting_down(lambda: time.monotonic() < t0 + 0.2, grace=2.0)
-    assert time.monotonic() - t0 < 1.0
+    answers = iter([True, True, True, False])
+    calls = []
+
+    def ok():
+        calls.append(1)
+        return next(answers)
+    assert shutting_down(ok, grace=30.0)
+    assert len(calls) == 4          # returned when the context followed, not at the grace
     assert not shutting_down(lambda: True, grace=0.2)
     assert shutting_down(lambda: False, grace=0.0)
 
@@ -61,5 +65,5 @@ def test_shutdown_raced_by_the_signal_thread_ends_cleanly(monkeypatch):
         raise RuntimeError('failed to shutdown: rcl_shutdown already called on the given '
                            'context')
     monkeypatch.setattr(node_main.rclpy, 'try_shutdown', raced)
-    assert run_node(lambda: Failing(shutdown_after=None, on_tick=real), args=[]) == 0
+    assert run_node(lambda: Failing(on_tick=real), args=[]) == 0
     assert not rclpy.ok()

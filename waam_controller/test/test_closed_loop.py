@@ -177,8 +177,7 @@ def test_tuned_parameter_folder_keeps_the_paper_table(models):
     runs = {name: simulate_build('rnn', ControllerConfig.from_node_params(p).validate(),
                                  model=model, n_layers=25, seed=0)
             for name, p in (('paper', paper), ('tuned', tuned))}
-    widths = {name: np.array([tr.y[:, 1].mean() for tr in r.layers])
-              for name, r in runs.items()}
+    widths = {name: np.array([st.mean_width for st in r.stats]) for name, r in runs.items()}
     assert np.sum(widths['paper'] > 0.007) >= 5
     assert np.all(widths['tuned'] < 0.007)
     sd = {name: r.summary for name, r in runs.items()}
