@@ -42,7 +42,7 @@ an unknown section name.
    (wire_feed_state -> rnn_prediction -> prediction -> geometry_controller ->
    process_command), not by bead_geometry: the measured geometry arrives late in path
    position and feeds the next layer's targets and the fine-tuning (shared notes,
-   control-period.md), so that is the end-to-end path measured. Target: p99 < 5 ms with
+   docs/ARCHITECTURE.md), so that is the end-to-end path measured. Target: p99 < 5 ms with
    no command missing.
 4. ``sim``: simulation throughput: a 25-layer constant-input build in process
    (``run_open_loop_build``; target >= 1000x real time) and through the node graph on sim
@@ -191,7 +191,7 @@ E2E_NOTE = ('In this architecture the command of period k is triggered by the pe
             '-> rnn_prediction -> prediction -> geometry_controller -> process_command. It is '
             'not triggered by bead_geometry: the measured geometry arrives late in path '
             'position (the scanner trails the torch) and feeds the next layer\'s targets and '
-            'the fine-tuning (shared/notes/control-period.md). That boundary-to-command path '
+            'the fine-tuning (docs/ARCHITECTURE.md). That boundary-to-command path '
             'is the end-to-end path measured here.')
 
 

@@ -3,7 +3,7 @@
 cell_sim:
   ros__parameters:
     use_sim_time: false
-    plant: 'waam_sim_hw.core.plant:ThinWallPlant'  # module:Class of the process plant (see the README, "Plant protocol")
+    plant: 'waam_sim_hw.core.plant:ThinWallPlant'  # module:Class of the process plant (see docs/ARCHITECTURE.md, "Plant protocol")
     material_preset: ''  # YAML material preset of the plant ("": the default)
     seed: 0  # seed of the process noise of the plant
     control_rate: 10.0  # Hz, control periods per second

@@ -43,7 +43,7 @@ from waam_sim_hw.wire_feed_driver import WireFeedDriver
 
 PARAMS = [
     Param('plant', 'waam_sim_hw.core.plant:ThinWallPlant',
-          'module:Class of the process plant (see the README, "Plant protocol")'),
+          'module:Class of the process plant (see docs/ARCHITECTURE.md, "Plant protocol")'),
     Param('material_preset', '', 'YAML material preset of the plant ("": the default)'),
     Param('seed', 0, 'seed of the process noise of the plant', 0, 2**31 - 1),
     Param('control_rate', 10.0, 'Hz, control periods per second', 1.0, 100.0),

@@ -14,7 +14,7 @@
 # previous, cold-wall model; with the shipped model it widens 17 layers beyond 7 mm.)
 # Use the folder with --params-dir, e.g.
 #   waam experiment --params-dir install/waam_controller/share/waam_controller/config/tuned
-# Measured figures: README, "Controller results".
+# Measured figures: docs/RESULTS.md.
 # Parameters of the geometry_controller node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
 geometry_controller:

@@ -40,7 +40,7 @@ closed-loop layer move together with the wall temperature, so the fit credits th
 with the heat's effect), and RNN-adaptive did worse than the plain RNN. With the offset,
 the previous (3-layer-wall) model did better than the plain RNN on every seed run with
 W = I, offline and through the graph; the shipped tall-wall model already carries the hot
-wall's level, and the offset gains less (README, "Controller results").
+wall's level, and the offset gains less (docs/RESULTS.md).
 
 Defaults: ``lam=1e-2``, ``epochs=100``, ``lr=5e-3`` (Adam, full batch, gradient clipping 1.0);
 a size-16 RNN on one 150-sample layer takes about 0.5 s on one CPU core.
