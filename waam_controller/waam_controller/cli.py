@@ -354,6 +354,12 @@ def _campaign_in_process(args, run_dir: str, walls) -> int:
     """`waam campaign --in-process`: the walls on the in-process plant, one CSV file."""
     from waam_controller.core.campaign import run_in_process
     from waam_model.core.dataset import write_csv
+    from waam_sim_hw.core.protocol import load_plant
+    try:
+        load_plant(args.plant, args.preset)
+    except (ValueError, OSError) as err:
+        print('waam campaign: %s' % err, file=sys.stderr)
+        return 2
     rows = []
     t0 = time.perf_counter()
     last = [t0]
@@ -368,7 +374,8 @@ def _campaign_in_process(args, run_dir: str, walls) -> int:
               flush=True)
 
     print('%-28s %10s %6s %7s' % ('wall', 'v_W[mm/s]', 'VPD', 'layers'))
-    seqs = run_in_process(walls, dwell=args.dwell, seed=args.seed, progress=progress)
+    seqs = run_in_process(walls, dwell=args.dwell, seed=args.seed, progress=progress,
+                          plant_factory=lambda: load_plant(args.plant, args.preset))
     csv_path = write_csv(os.path.join(run_dir, 'campaign.csv'), seqs)
     print('%d layers in %s (%.0f s); train with: waam train %s --out <dir>'
           % (len(seqs), csv_path, time.perf_counter() - t0, csv_path))
@@ -478,6 +485,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument('--in-process', action='store_true',
                    help='build the walls on the in-process plant (no graph, no scanner, '
                         'seconds per wall) and write <out>/campaign.csv instead of bags')
+    p.add_argument('--plant', default='waam_sim_hw.core.plant:ThinWallPlant',
+                   metavar='MODULE:CLASS', help='--in-process: the process plant (the plant '
+                   'protocol, as cell_sim\'s plant parameter; default: %(default)s)')
+    p.add_argument('--preset', default='', metavar='YAML',
+                   help='--in-process: material preset of the plant ("": its default)')
     p.add_argument('--json', default=None, metavar='PATH', help='write the summary as JSON')
     p.set_defaults(func=cmd_campaign)
     from waam_model.tools import add_ablation_parser, add_train_parser

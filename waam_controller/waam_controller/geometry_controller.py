@@ -11,6 +11,13 @@ live prediction node has announced its model on `active_model`: the first bounda
 can reach it late), the controller falls back (hold or log-log, by parameter) and says so on
 `diagnostics`; every command it publishes lies within the bounds and rate
 limits whatever arrives (see core.safety).
+
+Measurement feedback (core.feedback, parameters `observer_gain`, `feedforward_gain`; all 0:
+the paper's controller): every valid `bead_geometry` of the current layer updates an
+estimate of the model's error at the measured position, and the QP tracks the model's free
+response plus that estimate; with `rnn_adaptive` a correction profile along the path is also
+learned from layer to layer. An output the model does not predict (`output_not_predicted`)
+is dropped from the QP's cost.
 """
 import math
 
@@ -23,11 +30,12 @@ from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
 from waam_common.stamps import to_ns, to_stamp
 from waam_common.take import drain
-from waam_interfaces.msg import (ControlStep, LayerPlan, ModelInfo, ModelPrediction,
-                                 ProcessCommand, TorchState, WireFeedState)
+from waam_interfaces.msg import (BeadGeometry, ControlStep, LayerPlan, ModelInfo,
+                                 ModelPrediction, ProcessCommand, TorchState, WireFeedState)
 from waam_model.core.loglog import LogLogModel
 from waam_model.defaults import DEFAULT_LOGLOG, resolve
 
+from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
 from waam_controller.core.qp import ControllerConfig
 from waam_controller.core.safety import Reason
 from waam_controller.core.strategies import make_strategy, ProgramStrategy, TickContext
@@ -59,6 +67,12 @@ PARAMS = [
           'layer while a live prediction node has announced its model (the first boundary of a '
           'build can reach it late: discovery); below the simulator\'s lockstep_timeout',
           0.001, 5.0),
+    Param('observer_gain', [0.0, 0.0], 'weight of each new measurement in the in-layer '
+          'estimate of the model error [dh, w] (0: no measurement feedback, the paper)', 0.0, 1.0),
+    Param('feedforward_gain', 0.0, 'rnn_adaptive: learning gain of the correction profile '
+          'along the path, per direction, from layer to layer (0: off)', 0.0, 1.0),
+    Param('feedforward_resolution', 0.002, 'm, bin width of that profile along s', 1e-4, 0.1),
+    Param('max_correction', [0.0015, 0.002], 'm, bound on each correction [dh, w]', 1e-5, 0.02),
     Param('qp_max_iterations', 4000, 'OSQP iteration cap per solve (a cap of 1 makes every '
           'solve end unsolved: fault injection)', 1, 100000),
 ]
@@ -75,11 +89,21 @@ class GeometryController(Node):
             if len(p[name]) != 2:
                 raise ParameterError("parameter '%s': value %r must hold 2 numbers"
                                      % (name, p[name]))
+        for name in ('observer_gain', 'max_correction'):
+            if len(p[name]) != 2:
+                raise ParameterError("parameter '%s': value %r must hold 2 numbers [dh, w]"
+                                     % (name, p[name]))
         self.config = ControllerConfig.from_node_params(p)
+        self.fb_config = FeedbackConfig.from_node_params(p)
         try:
             self.config.validate()
+            self.fb_config.validate()
         except ValueError as err:
             raise ParameterError(str(err))
+        self.feedback = None            # LayerFeedback of the current build
+        self._fb_build = None
+        self._fb_layer = None
+        self._mask = None               # outputs the model predicts (None: both)
         self.default_strategy = p['strategy']
         path = resolve(p['loglog_path'], DEFAULT_LOGLOG)
         try:
@@ -128,6 +152,7 @@ class GeometryController(Node):
         self._first_deadline.cancel()
         self._model_sub = self.create_subscription(ModelInfo, 'active_model', self._on_model,
                                                    qos.LATCHED)
+        self.create_subscription(BeadGeometry, 'bead_geometry', self._on_geometry, qos.CONTROL)
 
     # --- inputs -------------------------------------------------------------------------
     def on_plan(self, msg: LayerPlan) -> None:
@@ -161,8 +186,42 @@ class GeometryController(Node):
             self.strategy = make_strategy(name, self.config, loglog=self.loglog)
             self.u_start = self.strategy.reset_layer(self.config.u_nominal)
         self.last_command = None
+        self._start_feedback(msg, name)
         if self._early is not None and self._early.layer == msg.layer:
             self.on_boundary(self._early)
+
+    def _start_feedback(self, plan: LayerPlan, name: str) -> None:
+        """Close the previous layer's feedback (learning from it) and open this one's."""
+        if not self.fb_config.active or name not in ('rnn', 'rnn_adaptive'):
+            self._fb_layer = None
+            return
+        if self.feedback is not None and self._fb_layer is not None \
+                and self._fb_build == plan.build_id and self._fb_layer != plan.layer:
+            res = self.feedback.finish_layer()
+            if res is not None:
+                self.get_logger().info(
+                    'layer %d: path feed-forward learned from %d measurements (mean |error| '
+                    'dh %.3f mm, w %.3f mm with it)' % (self._fb_layer, res['samples'],
+                                                        1e3 * res['used'][0],
+                                                        1e3 * res['used'][1]))
+        if self.feedback is None or self._fb_build != plan.build_id or \
+                abs(self.feedback.length - plan.path_length) > 1e-9:
+            try:
+                self.feedback = LayerFeedback(self.fb_config, plan.path_length)
+            except ValueError as err:
+                self.get_logger().error('layer %d: no measurement feedback (%s)'
+                                        % (plan.layer, err))
+                self.feedback, self._fb_layer = None, None
+                return
+            self._fb_build = plan.build_id
+        self.feedback.start_layer(plan.direction, learn=name == 'rnn_adaptive')
+        self._fb_layer = plan.layer
+
+    def _on_geometry(self, msg: BeadGeometry) -> None:
+        if self.feedback is None or self._fb_layer is None or msg.layer != self._fb_layer \
+                or not msg.valid:
+            return
+        self.feedback.measure(float(msg.s), (float(msg.layer_height), float(msg.width)))
 
     def _on_model(self, msg: ModelInfo) -> None:
         self._announced = msg
@@ -231,6 +290,7 @@ class GeometryController(Node):
         if pred is not None and pred.valid:
             prediction = (np.array(pred.free_response), np.array(pred.jacobian).reshape(2, 2))
             age, version = 0.0, pred.model_version
+            self._check_mask(pred)
         elif self._predictions:
             age = (t_ns - max(self._predictions)) * 1e-9
         for queued in drain(self._torch_sub, 100):  # a torch state queued behind this tick
@@ -241,12 +301,20 @@ class GeometryController(Node):
                                    1 if plan.direction >= 0 else -1, plan.path_length)
         y_target = self._target(s_target)
         start = 0.0 if plan.direction >= 0 else plan.path_length
+        corr = None
+        fb = self.feedback if self._fb_layer == plan.layer else None
+        if fb is not None and prediction is not None and self.strategy.needs_prediction:
+            corr = fb.correction(s_target)
+            prediction = (prediction[0] + corr, prediction[1])
         ctx = TickContext(u_prev=u_prev, y_target=y_target, prediction=prediction,
                           prediction_age_s=age, now=t_ns * 1e-9,
                           model_available=(self._model_seen or self.model_announced()
                                            or not self.strategy.needs_prediction),
-                          path_fraction=abs(s_target - start) / plan.path_length)
+                          path_fraction=abs(s_target - start) / plan.path_length,
+                          predicted_outputs=self._mask)
         out = self.strategy.step(ctx)
+        if corr is not None and out.reason is Reason.OK:
+            fb.record(float(s_target), out.predicted_y - corr, corr)
         fell_back = out.reason is not Reason.OK
         cmd = ProcessCommand()
         cmd.header.stamp = to_stamp(t_ns * 1e-9)
@@ -276,6 +344,17 @@ class GeometryController(Node):
         if fell_back:
             self.fallbacks[out.reason.value] = self.fallbacks.get(out.reason.value, 0) + 1
             self._report(step)
+
+    def _check_mask(self, pred: ModelPrediction) -> None:
+        mask = tuple(not bool(x) for x in pred.output_not_predicted)
+        mask = None if all(mask) else mask
+        if mask != self._mask:
+            self._mask = mask
+            if mask is not None:
+                self.get_logger().warn(
+                    'the model predicts %s only: %s dropped from the QP'
+                    % (' and '.join(n for n, m in zip(('dh', 'w'), mask) if m) or 'nothing',
+                       ' and '.join(n for n, m in zip(('dh', 'w'), mask) if not m)))
 
     def _target(self, s: float) -> np.ndarray:
         h_star = float(np.interp(s, self.target_s, self.target_h))

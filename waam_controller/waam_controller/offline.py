@@ -72,7 +72,9 @@ def sweep_points(sets, sweeps, allowed) -> list:
 def cmd_offline(args) -> int:
     import torch
     from waam_controller.core.closed_loop import model_loop_response, simulate_build
+    from waam_controller.core.feedback import FEEDBACK_PARAMS, FeedbackConfig
     from waam_controller.core.qp import ControllerConfig, NODE_PARAMS
+    from waam_sim_hw.core.protocol import load_plant
     from waam_controller.graph import config_path, read_node_params
     from waam_model.core.io import load_model, ModelFileError
     from waam_model.core.loglog import LogLogModel
@@ -87,14 +89,16 @@ def cmd_offline(args) -> int:
               % (bad, ', '.join(allowed_strategies)), file=sys.stderr)
         return 2
     try:
-        points = sweep_points(args.set, args.sweep, NODE_PARAMS)
+        points = sweep_points(args.set, args.sweep, {**NODE_PARAMS, **FEEDBACK_PARAMS})
         base = read_node_params(
             args.params or config_path('waam_controller:geometry_controller.yaml'))
         configs = []
         for point in points:
             merged = dict(base)
             merged.update(point)
-            configs.append((point, ControllerConfig.from_node_params(merged).validate()))
+            configs.append((point, ControllerConfig.from_node_params(merged).validate(),
+                            FeedbackConfig.from_node_params(merged).validate()))
+        load_plant(args.plant, args.preset)  # refuse a bad plant before any build
     except (ValueError, OSError, KeyError, TypeError) as err:
         print('waam offline: %s' % err, file=sys.stderr)
         return 2
@@ -107,7 +111,7 @@ def cmd_offline(args) -> int:
         print('waam offline: %s' % err, file=sys.stderr)
         return 2
     rows, results = [], []
-    for point, cfg in configs:
+    for point, cfg, fb in configs:
         label = ' '.join('%s=%s' % (k, v) for k, v in point.items()) or 'yaml'
         for strategy in strategies:
             if strategy == 'baseline' and point and results and any(
@@ -115,7 +119,8 @@ def cmd_offline(args) -> int:
                 continue  # the baseline does not depend on the controller parameters
             t0 = time.perf_counter()
             res = simulate_build(strategy, cfg, model=model, loglog=loglog,
-                                 n_layers=args.layers, seed=args.seed, dwell=args.dwell)
+                                 n_layers=args.layers, seed=args.seed, dwell=args.dwell,
+                                 plant=load_plant(args.plant, args.preset), feedback=fb)
             wall = time.perf_counter() - t0
             m = res.summary
             loop = (model_loop_response(strategy, cfg, model)
@@ -166,6 +171,11 @@ def add_offline_parser(sub) -> argparse.ArgumentParser:
     p.add_argument('--dwell', type=float, default=45.0, help='s, inter-layer wait')
     p.add_argument('--model', default='', help='model file ("": the shipped size-16 RNN)')
     p.add_argument('--loglog', default='', help='log-log file ("": the shipped one)')
+    p.add_argument('--plant', default='waam_sim_hw.core.plant:ThinWallPlant',
+                   metavar='MODULE:CLASS', help='process plant (the plant protocol, as '
+                   'cell_sim\'s plant parameter; default: %(default)s)')
+    p.add_argument('--preset', default='', metavar='YAML',
+                   help='material preset of the plant ("": its default)')
     p.add_argument('--params', default='', metavar='YAML',
                    help='geometry_controller parameter file ("": the installed one)')
     p.add_argument('--set', action='append', metavar='NAME=VALUE',

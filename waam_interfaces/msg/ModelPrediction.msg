@@ -9,3 +9,6 @@ float64[2] predicted_output   # m, yhat for the input u_{k-1} held (equal to fre
 float64 state_norm            # 1, Euclidean norm of the model state x_k
 uint32 model_version          # version of the model that made the prediction
 bool valid                    # false when the model could not predict (numbers undefined)
+bool[2] output_not_predicted  # true for an output of [dh, w] the model does not predict (its
+                              # training data never measured it): numbers undefined, the
+                              # controller drops that output from its cost

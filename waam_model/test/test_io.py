@@ -92,7 +92,7 @@ def test_mismatched_files(tmp_path):
     save_model(make_model('rnn', 8, NORM), stem, {})
     pt, js = model_paths(stem)
     meta = json.loads(js.read_text())
-    for change, what in (({'size': 16}, 'shapes'), ({'structure': 'gru'}, 'shapes'),
+    for change, what in (({'size': 16}, 'declared size'), ({'structure': 'gru'}, 'shapes'),
                          ({'structure': 'narx'}, 'keys'), ({'structure': 'tcn'}, 'structure'),
                          ({'format_version': 99}, 'format_version')):
         js.write_text(json.dumps({**meta, **change}))

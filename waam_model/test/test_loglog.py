@@ -68,9 +68,24 @@ def test_fit_errors():
     with pytest.raises(ValueError, match='usable'):
         LogLogModel().fit(u, y)
     u, y = _data(20)
-    u[:, 1] = 0.07  # v_W never varies -> rank deficient
+    u[:, 1] = 10.0 * u[:, 0]  # v_W moves with v_T -> rank deficient
     with pytest.raises(ValueError, match='rank'):
         LogLogModel().fit(u, y)
+
+
+def test_constant_input_is_dropped_and_missing_output_not_fitted():
+    u, y = _data(40)
+    u[:, 1] = 0.07  # v_W never varies: no exponent for it
+    y[:, 1] = np.nan  # no width measured
+    m = LogLogModel().fit(u, y)
+    assert m.identified == [True, False]
+    assert m.alpha[1] == 0.0 and np.isfinite(m.alpha[0]) and np.all(np.isnan(m.beta))
+    assert m.outputs == ['dh']
+    pred = m.predict(u)
+    assert np.all(np.isfinite(pred[:, 0])) and np.all(np.isnan(pred[:, 1]))
+    assert 0.0 < m.rms_log[0] < 0.5 and np.isnan(m.rms_log[1])
+    back = LogLogModel.from_dict(json.loads(json.dumps(m.to_dict())))
+    assert back.identified == [True, False] and np.all(np.isnan(back.beta))
 
 
 def test_save_load(tmp_path):

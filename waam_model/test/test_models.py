@@ -47,7 +47,8 @@ def test_forward_shapes_and_units(structure):
     assert torch.allclose(yb[0], y1) and torch.allclose(yb[1], y1)
     # outputs live around the SI output normalisation (m), not around 0
     assert abs(float(y1[:, 1].mean()) - NORM['y_mean'][1]) < 10 * NORM['y_std'][1]
-    assert set(m.normalisation()) == {'u_mean', 'u_std', 'y_mean', 'y_std'}
+    assert set(m.normalisation()) == {'u_mean', 'u_std', 'u_active', 'y_mean', 'y_std',
+                                      'y_active'}
     assert {'u_mean', 'u_std', 'y_mean', 'y_std'} <= set(m.state_dict())
 
 

@@ -78,7 +78,7 @@ def test_train_writes_model_loglog_dataset_and_json(tmp_path, inputs, capsys):
     assert again['mae_dh'] == pytest.approx(rep['validation']['model']['mae_dh'], rel=1e-6)
     # normalisation from the training split only
     tr_u = np.concatenate([q.u for q in ds.train_sequences()])
-    np.testing.assert_allclose(meta['normalisation']['u_mean'], tr_u.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(meta['normalisation']['u_mean'][:2], tr_u.mean(0), rtol=1e-6)
     ll = LogLogModel.load(out / 'loglog.json')
     assert ll.n_fit[0] == np.isfinite(
         np.concatenate([q.y for q in ds.train_sequences()])[:, 0]).sum()

@@ -10,5 +10,9 @@ def record_to_sequence(msg, build: str = 'online') -> Sequence:
     u = np.column_stack([np.asarray(msg.torch_speed, float), np.asarray(msg.wire_feed_rate, float)])
     y = np.column_stack([np.asarray(msg.layer_height, float), np.asarray(msg.width, float)])
     keep = np.all(np.isfinite(u), axis=1) & np.isfinite(s)
+    ctx = {}
+    temp = np.asarray(msg.temperature, dtype=float).reshape(-1)
+    if temp.shape == s.shape and np.any(np.isfinite(temp)):
+        ctx['temperature'] = temp[keep]
     return Sequence(build=build, layer=int(msg.stats.layer), direction=int(msg.stats.direction),
-                    s=s[keep], u=u[keep], y=y[keep])
+                    s=s[keep], u=u[keep], y=y[keep], context=ctx)

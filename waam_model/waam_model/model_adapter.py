@@ -22,6 +22,7 @@ from waam_interfaces.msg import LayerRecord, ModelInfo
 from waam_interfaces.srv import FineTune
 
 from waam_model.conversions import record_to_sequence
+from waam_model.core.context import derive_context
 from waam_model.core.finetune import finetune, SCOPES
 from waam_model.core.io import load_model, ModelFileError, save_model
 from waam_model.defaults import DEFAULT_RNN, resolve
@@ -90,8 +91,11 @@ class ModelAdapter(Node):
             response.message = 'no layer record for layer %d' % request.layer
             self.get_logger().warn(response.message)
             return response
-        seqs = [record_to_sequence(self.records[k]) for k in layers]
         try:
+            # the context of the records (previous layers' dh, ...) comes from all of them
+            every = [record_to_sequence(self.records[k]) for k in sorted(self.records)]
+            derive_context(every)
+            seqs = [q for q in every if q.layer in layers]
             res = finetune(self.model, seqs,
                            lam=request.regularisation or self.p['regularisation'],
                            epochs=request.epochs or self.p['epochs'],
@@ -99,7 +103,7 @@ class ModelAdapter(Node):
                            seed=self.p['seed'], max_seconds=self.p['max_seconds'],
                            max_sensitivity_ratio=self.p['max_sensitivity_ratio'],
                            reference=self.reference, scope=self.p['scope'])
-        except ValueError as err:
+        except (ValueError, IndexError) as err:
             response.accepted, response.message = False, 'fine-tuning impossible: %s' % err
             self.get_logger().warn(response.message)
             return response

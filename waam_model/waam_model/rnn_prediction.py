@@ -8,7 +8,16 @@ shared notes, "one control period"). The state is reset at every arc on (x_0 = 0
 paper) or warm-started, by parameter. The per-tick path is the numpy export of the torch
 model (`core.fastpath`), a few microseconds, and never touches the disk: a new model
 version announced on `model_update` is loaded between layers.
+
+A context-aware model (metadata `inputs` beyond v_T, v_W; `waam_model.core.context`) gets its
+context from what the cell publishes: the torch position (`torch_state`), the layer's
+direction and path length (`layer_plan`), the temperature proxy (`temperature_proxy`) and
+the previous layer's measured dh (`layer_record` of the layer before). The state advances
+with the context at the torch's position and predicts with the context where the torch will
+be at the end of the period. An output the model does not predict (its data never measured
+it) is flagged in `output_not_predicted`.
 """
+import math
 from typing import Optional
 
 import numpy as np
@@ -19,8 +28,11 @@ from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
 from waam_common.stamps import to_ns
 from waam_common.take import drain
-from waam_interfaces.msg import ModelInfo, ModelPrediction, ProcessCommand, WireFeedState
+from sensor_msgs.msg import Temperature
+from waam_interfaces.msg import (LayerPlan, LayerRecord, ModelInfo, ModelPrediction,
+                                 ProcessCommand, TorchState, WireFeedState)
 
+from waam_model.core.context import ContextTracker
 from waam_model.core.fastpath import OnlinePredictor
 from waam_model.core.io import load_model, ModelFileError
 from waam_model.defaults import DEFAULT_RNN, resolve
@@ -67,6 +79,8 @@ class RnnPrediction(Node):
         self.info = None
         self._pending = None
         self.in_layer = False
+        self.ctx_tracker = ContextTracker(('v_T', 'v_W'))
+        self.not_predicted = [False, False]
         try:
             self._activate(path)
         except ModelFileError as err:
@@ -83,6 +97,15 @@ class RnnPrediction(Node):
         self.create_subscription(WireFeedState, 'wire_feed_state', self.on_boundary,
                                  qos.CONTROL)
         self.create_subscription(ModelInfo, 'model_update', self._on_update, qos.LATCHED)
+        self._torch_sub = self.create_subscription(TorchState, 'torch_state', self._on_torch,
+                                                   qos.STATE)
+        self.create_subscription(LayerPlan, 'layer_plan', self._on_plan, qos.LATCHED)
+        self.create_subscription(Temperature, 'temperature_proxy', self._on_temperature,
+                                 qos.CONTROL)
+        self.create_subscription(LayerRecord, 'layer_record', self._on_record, qos.RECORD)
+        self.torch_s = math.nan
+        self.plan = None
+        self._records = {}              # (build_id, layer) -> (s, measured dh)
         self.command_wait = p['command_wait']
         self._waiting = None            # the boundary that waits for its command
         self._wait_timer = self.create_timer(max(self.command_wait, 1e-3), self._on_wait_over,
@@ -92,7 +115,16 @@ class RnnPrediction(Node):
     def _activate(self, path: str) -> None:
         model, meta = load_model(path)
         self.predictor = OnlinePredictor.from_model(model)
+        self.ctx_tracker = ContextTracker(model.inputs)
+        self.not_predicted = [not a for a in model.outputs_active]
         self.info = model_info(meta, path)
+        if not self.ctx_tracker.empty:
+            self.get_logger().info('model inputs: %s' % ', '.join(model.inputs))
+        if any(self.not_predicted):
+            self.get_logger().warn('the model does not predict %s (no such measurement in its '
+                                   'data): flagged in every prediction'
+                                   % ', '.join(n for n, x in zip(('dh', 'w'),
+                                                                 self.not_predicted) if x))
         self._info_pub.publish(self.info)
         self.get_logger().info('model version %d (%s, size %d) active from %s'
                                % (self.info.version, self.info.structure, self.info.size, path))
@@ -112,6 +144,50 @@ class RnnPrediction(Node):
             self.get_logger().error('model update to version %d refused, keeping %s: %s'
                                     % (msg.version, self.info.version if self.info else '-',
                                        err))
+
+    # --- context ----------------------------------------------------------------------
+    def _on_torch(self, msg: TorchState) -> None:
+        self.torch_s = float(msg.s)
+
+    def _on_plan(self, msg: LayerPlan) -> None:
+        self.plan = msg if msg.active else None
+
+    def _on_temperature(self, msg: Temperature) -> None:
+        self.ctx_tracker.set_temperature(float(msg.temperature))
+
+    def _on_record(self, msg: LayerRecord) -> None:
+        s = np.asarray(msg.s, dtype=float)
+        dh = np.asarray(msg.layer_height, dtype=float)
+        vt = np.asarray(msg.torch_speed, dtype=float)
+        if s.shape == dh.shape == vt.shape:
+            self._records[(msg.build_id, int(msg.stats.layer))] = (s, dh, vt)
+            while len(self._records) > 4:
+                del self._records[next(iter(self._records))]
+
+    def _start_context(self, layer: int) -> None:
+        plan = self.plan
+        if self.ctx_tracker.empty:
+            return
+        if plan is None or plan.layer != layer:
+            self.ctx_tracker.start_layer(layer, 1 if layer % 2 == 0 else -1, math.nan)
+            return
+        self.ctx_tracker.start_layer(layer, plan.direction, plan.path_length,
+                                 self._records.get((plan.build_id, layer - 1)),
+                                 self._records.get((plan.build_id, layer - 2)))
+
+    def _context_pair(self, u_prev: np.ndarray):
+        """(context where the torch is, context where it will be after this period)."""
+        if self.ctx_tracker.empty:
+            return None, None
+        for queued in drain(self._torch_sub, 100):
+            self.torch_s = float(queued.s)
+        c = self.ctx_tracker
+        s_now = self.torch_s
+        now = c.vector(s_now).copy()
+        s_next = s_now + c.direction * float(u_prev[0]) * self.period_ns * 1e-9
+        if c.length > 0:
+            s_next = min(max(s_next, 0.0), c.length)
+        return now, c.vector(s_next).copy()
 
     def _on_command(self, msg: ProcessCommand) -> None:
         self._last_cmd = msg
@@ -163,7 +239,8 @@ class RnnPrediction(Node):
             if self.reset_each_layer:
                 self.predictor.reset()
             self.u_prev = self.u_nominal.copy()
-            ybar, jac = self.predictor.predict(self.u_prev)
+            self._start_context(msg.layer)
+            ybar, jac = self.predictor.predict(self.u_prev, self._context_pair(self.u_prev)[1])
         else:
             # The command of period k-1 may be queued behind this boundary (another topic):
             # take it first, or the state would advance with the one before.
@@ -181,7 +258,8 @@ class RnnPrediction(Node):
                         'layer %d period %d: no command for period %d within command_wait of '
                         'the boundary; advancing with the previous torch speed (%d so far)'
                         % (msg.layer, msg.period, msg.period - 1, self.held_inputs))
-            ybar, jac = self.predictor.step(self.u_prev)
+            ctx_now, ctx_next = self._context_pair(self.u_prev)
+            ybar, jac = self.predictor.step(self.u_prev, ctx_now, ctx_next)
         out = ModelPrediction()
         out.header.stamp = msg.header.stamp
         out.layer = msg.layer
@@ -192,7 +270,9 @@ class RnnPrediction(Node):
         out.predicted_output = out.free_response
         out.state_norm = float(self.predictor.state_norm())
         out.model_version = self.info.version
-        out.valid = bool(np.all(np.isfinite(ybar)) and np.all(np.isfinite(jac)))
+        out.output_not_predicted = list(self.not_predicted)
+        used = [not x for x in self.not_predicted]
+        out.valid = bool(np.all(np.isfinite(ybar[used])) and np.all(np.isfinite(jac[used])))
         self._pub.publish(out)
         self.predictions += 1
 

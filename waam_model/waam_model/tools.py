@@ -61,9 +61,15 @@ import torch
 from waam_common.tables import format_table
 
 from .core import (compute_normalisation, Dataset, evaluate, fit_sequences, LogLogModel,
-                   make_model, ModelFileError, save_dataset, save_model, STRUCTURES,
-                   time_per_step, train)
+                   make_model, ModelFileError, save_dataset, save_model, select, split_keys,
+                   STRUCTURES, time_per_step, train)
+from .core.basis import BASES, detect_basis, resample_to_period
+from .core.context import available, check_inputs, CONTEXT_NAMES, derive_context, PAPER_INPUTS
 from .data import load_sequences
+
+#: Context a model gets with ``--model-inputs context`` (what the data have of these).
+DEFAULT_CONTEXT = tuple(n for n in CONTEXT_NAMES if n != 'layer')
+CONTROL_PERIOD = 0.1
 
 METRIC_KEYS = ('mse_norm', 'mae_dh', 'p95_dh', 'mae_w', 'p95_w')
 ERROR_SIZE = 16
@@ -192,6 +198,22 @@ def _add_common(p: argparse.ArgumentParser, epochs_help: str) -> None:
                         'back, backpropagation through time; about 25x slower per epoch on a CPU). '
                         'Validation, model selection and the errors are in free run either '
                         'way (default: %(default)s)')
+    p.add_argument('--model-inputs', default='context', metavar='SET',
+                   help='what the model sees: "paper" (v_T, v_W only), "context" (v_T, v_W '
+                        'and whatever of ' + ', '.join(DEFAULT_CONTEXT) + ' the data have), '
+                        'or a comma-separated list starting v_T,v_W (names: see '
+                        'waam_model.core.context; "layer" only when listed) '
+                        '(default: %(default)s)')
+    p.add_argument('--test-builds', type=_csv_list(str, 'build'), default=[], metavar='IDS',
+                   help='builds held out of training and of model selection; their errors '
+                        'are reported as the test figures (comma-separated build ids)')
+    p.add_argument('--patience', type=int, default=1000, metavar='EPOCHS',
+                   help='stop once the validation error has not improved for this many '
+                        'epochs (0: run every epoch; default: %(default)s)')
+    p.add_argument('--sample-basis', choices=BASES, default='auto',
+                   help='rows are 10 Hz control periods ("time") or equal path segments '
+                        '("distance": resampled to control periods before training); auto '
+                        'tells them apart from s and v_T (default: %(default)s)')
     p.add_argument('--threads', type=_positive_int, default=1,
                    help='torch CPU threads (default: %(default)s; models this small train '
                         'several times faster on one thread than on two: see BENCHMARKS.md)')
@@ -221,23 +243,93 @@ def _guarded(name: str, job: Callable[[argparse.Namespace], int],
 
 
 def prepare_data(args: argparse.Namespace) -> Dataset:
-    """Load ``args.inputs``, split by group, save ``args.out/dataset.*`` and return the set."""
-    ds = Dataset(load_sequences(args.inputs, topic=args.topic))
-    ds.make_split(val_frac=args.val_frac, seed=args.seed, by=args.split_by)
+    """Load ``args.inputs``, bring them to the control-period basis, derive the context, hold
+    out ``--test-builds``, split the rest by group, save ``args.out/dataset.*``, return it.
+
+    ``ds.split`` holds ``train``, ``val`` and ``test`` keys; ``args.basis`` the sample basis.
+    """
+    seqs = load_sequences(args.inputs, topic=args.topic)
+    kind, step = (detect_basis(seqs, CONTROL_PERIOD) if args.sample_basis == 'auto'
+                  else (args.sample_basis, None))
+    args.basis = {'kind': 'time', 'period': CONTROL_PERIOD}
+    if kind == 'distance':
+        if step is None:
+            step = float(np.median(np.concatenate([np.abs(np.diff(q.s)) for q in seqs
+                                                   if len(q) > 1])))
+        seqs = resample_to_period(seqs, step, CONTROL_PERIOD)
+        args.basis['resampled_from'] = {'kind': 'distance', 'step': step}
+        print(f'data: rows are path segments of {1e3 * step:.3g} mm, resampled to '
+              f'{CONTROL_PERIOD} s control periods (each segment\'s measurement on the '
+              f'period at its centre)')
+    derive_context(seqs)
+    builds = {q.build for q in seqs}
+    unknown = [b for b in args.test_builds if b not in builds]
+    if unknown:
+        raise ValueError(f'--test-builds {",".join(unknown)}: no such build in the data '
+                         f'(builds: {",".join(sorted(builds))})')
+    test = [q for q in seqs if q.build in args.test_builds]
+    rest = [q for q in seqs if q.build not in args.test_builds]
+    if not rest:
+        raise ValueError('--test-builds holds out every build: nothing left to train on')
+    ds = Dataset(seqs)
+    ds.split = split_keys(rest, val_frac=args.val_frac, seed=args.seed, by=args.split_by)
+    ds.split['test'] = [[q.build, q.layer] for q in test]
     save_dataset(args.out / 'dataset', ds)
     return ds
 
 
+def model_inputs(args: argparse.Namespace, train_seqs: list) -> tuple:
+    """The model's input names from ``--model-inputs`` and the context the data have."""
+    text = args.model_inputs.strip()
+    have = available(train_seqs)
+    if text == 'paper':
+        return PAPER_INPUTS
+    if text == 'context':
+        return PAPER_INPUTS + tuple(n for n in DEFAULT_CONTEXT if n in have)
+    names = check_inputs([t.strip() for t in text.split(',') if t.strip()])
+    missing = [n for n in names[2:] if n not in have]
+    if missing:
+        raise ValueError(f'--model-inputs: the training data have no {", ".join(missing)} '
+                         f'(they have: {", ".join(have) or "no context"}); add the column '
+                         f'or leave the name out')
+    return names
+
+
+def data_warnings(norm: dict, inputs: tuple) -> List[str]:
+    """One line per input the data do not vary and per output they never measured."""
+    out = []
+    for name, act, mean in zip(inputs, norm['u_active'], norm['u_mean']):
+        if not act:
+            out.append(f'warning: {name} does not vary in the training data (constant '
+                       f'{mean:.6g}): the model gets no sensitivity to it (identified: false); '
+                       f'the controller holds it' if name in PAPER_INPUTS else
+                       f'warning: {name} does not vary in the training data: not used')
+    for name, act in zip(('dh', 'w'), norm['y_active']):
+        if not act:
+            out.append(f'warning: the data have no measurement of {name}: the model does not '
+                       f'predict it, and the controller drops it from the QP')
+    return out
+
+
 def _split_info(args: argparse.Namespace, ds: Dataset) -> dict:
     return {'by': args.split_by, 'val_frac': args.val_frac, 'seed': args.seed,
-            'n_train': len(ds.split['train']), 'n_val': len(ds.split['val'])}
+            'n_train': len(ds.split['train']), 'n_val': len(ds.split['val']),
+            'n_test': len(ds.split.get('test', [])), 'test_builds': list(args.test_builds)}
+
+
+def _measured(seqs: list) -> str:
+    n = [int(sum(np.isfinite(q.y[:, j]).sum() for q in seqs)) for j in range(2)]
+    return f'{n[0]} dh / {n[1]} w measured'
 
 
 def _data_line(ds: Dataset, tr: list, va: list, split_by: str) -> str:
-    n = sum(len(q) for q in ds.sequences)
-    return (f'data: {len(ds)} layers, {n} samples, {len({q.build for q in ds.sequences})} '
-            f'builds; split by {split_by}: {len(tr)} train / {len(va)} validation layers '
-            f'({sum(len(q) for q in va)} validation samples)')
+    te = select(ds.sequences, ds.split.get('test', []))
+    line = (f'data: {len(ds)} layers, {len({q.build for q in ds.sequences})} builds; '
+            f'split by {split_by}: {len(tr)} train ({_measured(tr)}), {len(va)} validation '
+            f'({_measured(va)})')
+    if te:
+        line += f', {len(te)} test layers ({_measured(te)})'
+    return line
 
 
 def _fit_loglog(tr: list) -> Optional[LogLogModel]:
@@ -284,21 +376,31 @@ def _train_job(args: argparse.Namespace) -> int:
     """``waam train``: one model plus the log-log baseline; see the module docstring."""
     ds = prepare_data(args)
     tr, va = ds.train_sequences(), ds.val_sequences()
+    te = select(ds.sequences, ds.split.get('test', []))
     print(_data_line(ds, tr, va, args.split_by))
-    norm = compute_normalisation(tr)
+    inputs = model_inputs(args, tr)
+    norm = compute_normalisation(tr, inputs)
+    for line in data_warnings(norm, inputs):
+        print(line, file=sys.stderr)
+    print('model inputs: ' + ', '.join(inputs))
     ll = _fit_loglog(tr)
-    model = make_model(args.structure, args.size, norm, seed=args.seed)
+    model = make_model(args.structure, args.size, norm, seed=args.seed, inputs=inputs)
     res = train(model, tr, va, epochs=args.epochs, lr=args.lr, seed=args.seed,
                 teacher_forcing=_teacher_forcing(args, model),
-                progress=not args.no_progress, device=args.device)
-    met = evaluate(model, va)
+                progress=not args.no_progress, device=args.device, patience=args.patience)
+    met = evaluate(model, va) if va else evaluate(model, tr)
+    met_train = evaluate(model, tr)
+    met_test = evaluate(model, te) if te else None
     fp = ds.fingerprint()
     name = f'{args.structure}{args.size}'
     metrics = {k: met[k] for k in METRIC_KEYS}
-    metrics.update({'epochs': args.epochs, 'seconds': res.seconds,
+    metrics.update({'epochs': res.epochs_run, 'seconds': res.seconds,
                     'training': _training_mode(args, model)})
+    if met_test is not None:
+        metrics['test'] = {k: met_test[k] for k in METRIC_KEYS}
     pt = save_model(model, args.out / name, metadata={
-        'version': 1, 'data_fingerprint': fp, 'metrics': metrics, 'created': _now()})
+        'version': 1, 'data_fingerprint': fp, 'metrics': metrics, 'created': _now(),
+        'sample_basis': args.basis})
     ll_path = args.out / 'loglog.json'
     if ll is not None:
         ll.save(ll_path)
@@ -306,11 +408,16 @@ def _train_job(args: argparse.Namespace) -> int:
         ll_path.unlink(missing_ok=True)  # no stale baseline from an earlier run
         ll_path = None
     ll_met = loglog_metrics(ll, va, norm['y_std']) if ll is not None else None
-    print(f'{name} trained for {args.epochs} epochs on {res.device} in {res.seconds:.1f} s '
-          f'(best epoch {res.best_epoch}), validation MSE (normalised) '
+    ll_test = loglog_metrics(ll, te, norm['y_std']) if ll is not None and te else None
+    print(f'{name} trained for {res.epochs_run} of {args.epochs} epochs on {res.device} in '
+          f'{res.seconds:.1f} s (best epoch {res.best_epoch}), validation MSE (normalised) '
           f'{_fmt(met["mse_norm"], spec=".4g")} vs log-log '
           f'{_fmt((ll_met or {}).get("mse_norm"), spec=".4g")}')
-    print(format_table(ERROR_HEADERS, [_error_row(name, met), _error_row('log-log', ll_met)]))
+    rows = [_error_row(f'{name} train', met_train), _error_row(f'{name} validation', met),
+            _error_row('log-log validation', ll_met)]
+    if te:
+        rows += [_error_row(f'{name} test', met_test), _error_row('log-log test', ll_test)]
+    print(format_table(ERROR_HEADERS, rows))
     print(f'wrote {pt}, {pt.with_suffix(".json")}'
           + (f', {ll_path}' if ll_path else '') + f', {args.out / "dataset.npz"}')
     if args.json:
@@ -321,8 +428,14 @@ def _train_job(args: argparse.Namespace) -> int:
             'structure': args.structure, 'size': args.size, 'epochs': args.epochs,
             'lr': args.lr, 'seed': args.seed, 'device': res.device,
             'split': _split_info(args, ds), 'data_fingerprint': fp,
-            'training': {'seconds': res.seconds, 'best_epoch': res.best_epoch},
-            'validation': {'model': met, 'loglog': ll_met}})
+            'model_inputs': list(inputs), 'sample_basis': args.basis,
+            'identified': dict(zip(inputs, model.identified)),
+            'outputs': [n for n, a in zip(('dh', 'w'), model.outputs_active) if a],
+            'training': {'seconds': res.seconds, 'best_epoch': res.best_epoch,
+                         'epochs_run': res.epochs_run},
+            'train': {'model': met_train},
+            'validation': {'model': met, 'loglog': ll_met},
+            'test': {'model': met_test, 'loglog': ll_test} if te else None})
     return 0
 
 
@@ -443,7 +556,10 @@ def _ablation_job(args: argparse.Namespace) -> int:
     ds = prepare_data(args)
     tr, va = ds.train_sequences(), ds.val_sequences()
     print(_data_line(ds, tr, va, args.split_by))
-    norm = compute_normalisation(tr)
+    inputs = model_inputs(args, tr)
+    norm = compute_normalisation(tr, inputs)
+    for line in data_warnings(norm, inputs):
+        print(line, file=sys.stderr)
     fp = ds.fingerprint()
     models_dir = args.out / 'models'
     grid = [(s, n) for s in args.structures for n in args.sizes]
@@ -451,10 +567,10 @@ def _ablation_job(args: argparse.Namespace) -> int:
     device = None
     for i, (s, n) in enumerate(grid):
         print(f'[{i + 1}/{len(grid)}] {s}{n}', file=sys.stderr, flush=True)
-        model = make_model(s, n, norm, seed=args.seed)
+        model = make_model(s, n, norm, seed=args.seed, inputs=inputs)
         res = train(model, tr, va, epochs=args.epochs, lr=args.lr, seed=args.seed,
                     teacher_forcing=_teacher_forcing(args, model),
-                    progress=not args.no_progress, device=args.device)
+                    progress=not args.no_progress, device=args.device, patience=args.patience)
         device = res.device
         met = evaluate(model, va)
         metrics = {k: met[k] for k in METRIC_KEYS}

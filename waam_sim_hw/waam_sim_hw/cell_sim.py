@@ -20,7 +20,6 @@ sequencer while it fine-tunes, so sim builds stay deterministic). For the first
 of the dwell it steps by `idle_clock_step` (never past the next layer start), since every
 node on sim time handles every /clock message and nothing runs between layers.
 """
-import importlib
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -36,7 +35,7 @@ from waam_common.stamps import sec_to_ns, to_ns, to_stamp
 from waam_interfaces.msg import BeadGeometry, LayerPlan, ProcessCommand
 from waam_scanner.line_scanner import LineScanner
 
-from waam_sim_hw.core.protocol import check_plant
+from waam_sim_hw.core import protocol
 from waam_sim_hw.power_source import PowerSource
 from waam_sim_hw.robot_streaming import RobotStreaming
 from waam_sim_hw.wire_feed_driver import WireFeedDriver
@@ -71,22 +70,11 @@ PARAMS = [
 
 
 def load_plant(spec: str, preset: str):
-    """Instantiate the plant class named `module:Class` and check it follows the protocol."""
-    module_name, _, cls_name = spec.partition(':')
-    if not module_name or not cls_name:
-        raise ParameterError("parameter 'plant': value %r is not of the form module:Class"
-                             % spec)
+    """`core.protocol.load_plant`, a failure stopping the node naming the parameter."""
     try:
-        cls = getattr(importlib.import_module(module_name), cls_name)
-    except (ImportError, AttributeError) as err:
-        raise ParameterError("parameter 'plant': cannot load %r (%s)" % (spec, err))
-    plant = cls.from_preset(preset) if preset and hasattr(cls, 'from_preset') else cls()
-    try:
-        check_plant(plant)
-    except TypeError as err:
-        raise ParameterError("parameter 'plant': %r does not follow the plant protocol: %s"
-                             % (spec, err))
-    return plant
+        return protocol.load_plant(spec, preset)
+    except (ValueError, OSError) as err:
+        raise ParameterError("parameter 'plant' / 'material_preset': %s" % err)
 
 
 class CellSim(Node):

@@ -132,7 +132,8 @@ def run_in_process(walls: List[WallProgram], dwell: float = 45.0, seed: int = 0,
             y = np.stack([np.interp(rec.s, res.s_grid, dh_map),
                           np.interp(rec.s, res.s_grid, w_map)], axis=1)
             seqs.append(Sequence(w.build_id, rec.layer, rec.direction, rec.s,
-                                 np.stack([rec.v_T, rec.v_W], axis=1), y))
+                                 np.stack([rec.v_T, rec.v_W], axis=1), y,
+                                 {'temperature': rec.temperature}))
         out.extend(seqs)
         if progress is not None:
             progress(w, seqs)

@@ -40,6 +40,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from .feedback import FeedbackConfig, LayerFeedback
 from .qp import ControllerConfig
 from .stats import build_summary, layer_statistics, LayerStatistics
 from .strategies import make_strategy, TickContext
@@ -60,6 +61,7 @@ class LayerTrace:
     predicted: np.ndarray    # [T, 2] model prediction for the applied input, m
     target: np.ndarray       # [T, 2] y*, m
     fallbacks: int = 0
+    context: Dict[str, np.ndarray] = field(default_factory=dict)  # model context per period
 
 
 @dataclass
@@ -74,6 +76,7 @@ class ClosedLoopResult:
     heights: List[np.ndarray]             # wall height h(s) after every layer, m
     finetune: List[dict] = field(default_factory=list)
     reasons: Dict[str, int] = field(default_factory=dict)
+    feedforward: List[dict] = field(default_factory=list)
 
 
 def _model_predictor(model):
@@ -85,7 +88,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                    loglog=None, n_layers: int = 25, seed: int = 0, dwell: float = 45.0,
                    planner: Optional[LayerPlanner] = None, plant=None,
                    finetune_options: Optional[dict] = None,
-                   edge_exclusion: float = 0.005) -> ClosedLoopResult:
+                   edge_exclusion: float = 0.005,
+                   feedback: Optional[FeedbackConfig] = None) -> ClosedLoopResult:
     """Build `n_layers` of a thin wall in process with one strategy.
 
     Args:
@@ -99,7 +103,13 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         plant: a plant following the `waam_sim_hw` protocol (default ThinWallPlant);
             it is reset with `seed`.
         finetune_options: keyword arguments of `waam_model.core.finetune.finetune`
-            (default: those of the model_adapter node).
+            (default: those of the model_adapter node); ``{'scope': 'none'}`` turns the
+            model's fine-tuning off.
+        feedback: measurement feedback of the model strategies (default: none, the
+            paper's controller); the measurement is the plant's surface
+            ``scanner_offset`` behind the torch, and the tail of a layer that it did not
+            reach is taken from the finished layer (as the scanner measures it after
+            arc off).  'rnn_adaptive' also learns the path feed-forward.
     """
     from waam_sim_hw.core.build import run_open_loop_build
     from waam_sim_hw.core.plant import ThinWallPlant
@@ -121,6 +131,15 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     period = cfg.period
     strat = make_strategy(strategy, cfg, loglog=loglog)
     predictor = _model_predictor(model) if needs_model else None
+    tracker = None
+    if needs_model:
+        from waam_model.core.context import ContextTracker
+        tracker = ContextTracker(model.inputs)
+        if tracker.empty:
+            tracker = None
+    fb_cfg = feedback if feedback is not None else FeedbackConfig()
+    fb = LayerFeedback(fb_cfg, length) if needs_model and fb_cfg.active else None
+    ff_log: List[dict] = []
     current_model = model
     st = {'u_prev': u_nom, 'rows': [], 'layer': None, 'fallbacks': 0}
     traces: List[LayerTrace] = []
@@ -139,16 +158,33 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         w_map = plant.layer_width_maps()[layer]
         s = np.array([r[0] for r in rows])
         y = np.stack([np.interp(s, s_grid, dh_map), np.interp(s, s_grid, w_map)], axis=1)
+        ctx = {}
+        if tracker is not None and rows:
+            c = np.array([r[4] for r in rows])
+            ctx = {n: c[:, j] for j, n in enumerate(tracker.names)}
         traces.append(LayerTrace(layer, direction, s, np.array([r[1] for r in rows]), y,
                                  np.array([r[2] for r in rows]),
-                                 np.array([r[3] for r in rows]), st['fallbacks']))
+                                 np.array([r[3] for r in rows]), st['fallbacks'], ctx))
         heights.append(plant.height_map()[1].copy())
+        if fb is not None:
+            # the scanner's view of the tail it had not reached while the arc was on
+            last = st.get('s_measured')
+            for s_k, y_k in zip(s, y):
+                if last is None or direction * (s_k - last) > 1e-9:
+                    fb.measure(float(s_k), y_k)
+            res = fb.finish_layer()
+            if res is not None:
+                res.pop('old_profile', None)
+                ff_log.append(dict(res, layer=layer))
 
     def adapt(trace: LayerTrace):
         nonlocal current_model, predictor
+        if ft_opts.get('scope') == 'none':
+            return
         from waam_model.core.dataset import Sequence
         from waam_model.core.finetune import finetune
-        seq = Sequence('closed-loop', trace.layer, trace.direction, trace.s, trace.u, trace.y)
+        seq = Sequence('closed-loop', trace.layer, trace.direction, trace.s, trace.u, trace.y,
+                       trace.context)
         res = finetune(current_model, [seq], reference=model, **ft_opts)
         tune_log.append({'layer': trace.layer, 'accepted': bool(res.accepted),
                          'err_old': float(res.err_old), 'err_new': float(res.err_new),
@@ -170,12 +206,36 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             st['u_prev'] = np.array(strat.reset_layer(u_nom), dtype=float)
             if predictor is not None:
                 predictor.reset()
+            if tracker is not None:
+                prev = [(tr.s, tr.y[:, 0], tr.u[:, 0]) for tr in traces[-2:]]
+                tracker.start_layer(layer, direction, length,
+                                    prev[-1] if prev else None,
+                                    prev[-2] if len(prev) > 1 else None)
+            if fb is not None:
+                fb.start_layer(direction, learn=strategy == 'rnn_adaptive')
+                st['s_measured'] = None
+                st['s_start'] = s_now
         layer_, direction = st['layer']
         u_prev = st['u_prev']
         prediction = None
-        if predictor is not None:
-            prediction = predictor.predict(u_prev) if k == 0 else predictor.step(u_prev)
         s_t = target_position(s_now, float(u_prev[0]), period, direction, length)
+        c_now = c_next = None
+        if predictor is not None:
+            if tracker is not None:
+                tracker.set_temperature(plant.temperature_proxy(s_now, direction))
+                c_now = tracker.vector(s_now).copy()
+                c_next = tracker.vector(s_t).copy()
+            prediction = (predictor.predict(u_prev, c_next) if k == 0
+                          else predictor.step(u_prev, c_now, c_next))
+        corr = None
+        if fb is not None and prediction is not None:
+            if abs(s_now - st['s_start']) >= fb_cfg.scanner_offset:
+                s_m = s_now - direction * fb_cfg.scanner_offset
+                top, width, below = plant.surface(s_m)
+                fb.measure(s_m, (top - below, width))
+                st['s_measured'] = s_m
+            corr = fb.correction(s_t)
+            prediction = (np.asarray(prediction[0], dtype=float) + corr, prediction[1])
         y_target = layer_target(planner, layer_, st['prev'], s_t, cfg.dh_max_target, w_star)
         start = 0.0 if direction > 0 else length
         out = strat.step(TickContext(u_prev=u_prev, y_target=y_target,
@@ -186,8 +246,10 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             st['fallbacks'] += 1
         u = np.array(out.u, dtype=float)
         s_end = min(max(s_now + direction * float(u[0]) * period, 0.0), length)
+        if corr is not None:
+            fb.record(s_end, np.asarray(out.predicted_y, dtype=float) - corr, corr)
         st['rows'].append((s_end, u, np.asarray(out.predicted_y, dtype=float),
-                           np.asarray(out.y_target, dtype=float)))
+                           np.asarray(out.y_target, dtype=float), c_next))
         st['u_prev'] = u
         return float(u[0]), float(u[1])
 
@@ -205,7 +267,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             tr.y[:, 0], tr.predicted[:, 0], tr.predicted[:, 1], (), tr.fallbacks,
             edge_exclusion, period_width=tr.y[:, 1]))
     return ClosedLoopResult(strategy, stats, build_summary(stats), traces, s_grid, heights,
-                            tune_log, reasons)
+                            tune_log, reasons, ff_log)
 
 
 @dataclass

@@ -69,6 +69,9 @@ class TickContext:
         path_fraction: how far along the layer path (0 at its start, 1 at its end, in the
             travel direction) the torch will be at the end of the period; used by the
             open-loop input program of data campaigns.
+        predicted_outputs: which of (dh, w) the model predicts (None: both). An output it
+            does not predict is dropped from the QP's cost (its free response is taken as
+            on target and its row of J as zero); the other must be finite.
     """
 
     u_prev: Any
@@ -79,6 +82,7 @@ class TickContext:
     measurement_ok: bool = True
     model_available: bool = True
     path_fraction: float = float('nan')
+    predicted_outputs: Optional[Tuple[bool, bool]] = None
 
 
 @dataclass
@@ -146,16 +150,20 @@ class Strategy:
         """One control tick; see StepOutput."""
         sup = self.supervisor
         u_ref = sup.safety.reference(ctx.u_prev)
+        prediction = ctx.prediction
+        mask = ctx.predicted_outputs
+        if prediction is not None and mask is not None and not all(mask):
+            prediction = _drop_outputs(prediction, mask, ctx.y_target)
         reason = sup.check_inputs(
-            ctx.prediction, ctx.prediction_age_s, ctx.y_target, ctx.u_prev,
+            prediction, ctx.prediction_age_s, ctx.y_target, ctx.u_prev,
             needs_prediction=self.needs_prediction, needs_target=self.needs_target,
             uses_u_prev=self.uses_u_prev, measurement_ok=ctx.measurement_ok,
             model_available=ctx.model_available)
         y_target = as_vector(ctx.y_target)
         ybar = J = None
-        if ctx.prediction is not None:
+        if prediction is not None:
             try:
-                ybar, J = as_vector(ctx.prediction[0]), as_matrix(ctx.prediction[1])
+                ybar, J = as_vector(prediction[0]), as_matrix(prediction[1])
             except (TypeError, IndexError, KeyError):
                 ybar = J = None
         u_prev = as_vector(ctx.u_prev) if sup.safety.is_plausible(ctx.u_prev) else None
@@ -178,6 +186,23 @@ class Strategy:
                 with np.errstate(all='ignore'):
                     out.predicted_y = ybar + J @ (u - u_lin)
         return out
+
+
+def _drop_outputs(prediction, mask, y_target):
+    """(ybar, J) with the outputs the model does not predict set on target / to zero rows."""
+    if not any(mask):
+        return None
+    try:
+        ybar = np.array(prediction[0], dtype=float).reshape(2)
+        J = np.array(prediction[1], dtype=float).reshape(2, 2)
+        target = np.array(y_target, dtype=float).reshape(2)
+    except (TypeError, ValueError):
+        return prediction
+    for j, used in enumerate(mask):
+        if not used:
+            ybar[j] = target[j]
+            J[j] = 0.0
+    return ybar, J
 
 
 class ConstantStrategy(Strategy):

@@ -5,16 +5,25 @@ holds the input applied during period ``k`` (``u_k = [v_T, v_W]``, m/s), the pat
 torch reached at the end of the period (``s_k``, m) and the geometry measured there
 (``y_k = [dh, w]``, m), i.e. deposited under ``u_k``. ``y`` may contain NaN (missing measurement).
 
+Besides ``u`` and ``y`` a sequence may carry per-sample *context* (``Sequence.context``, name ->
+``[T]`` array, NaN = missing; see :mod:`waam_model.core.context`), which context-aware models
+take as further inputs.
+
 CSV time-series format (one row per sample, SI units, header required)::
 
     build,layer,direction,s,v_T,v_W,dh,w
     b01,0,1,0.0001,0.008,0.07,0.0016,0.0051
     b01,0,1,0.0009,0.008,0.07,,0.0050        <- dh missing
 
-Rows are grouped into sequences by ``(build, layer)`` in order of first appearance, keeping row
-order inside each sequence. ``direction`` is an integer (``+1`` for ``s`` increasing, ``-1`` for
-the return pass by convention) and must be constant within a sequence. Blank lines and lines
-starting with ``#`` are ignored.
+Optional further columns: ``temperature`` (degC, the temperature proxy) and ``prev_dh`` (m,
+the previous layer's dh at s; derived from the previous layer when absent). An empty ``dh``
+or ``w`` is a missing measurement; a column that is empty on every row is an output the
+data do not have. Rows are grouped into sequences by ``(build, layer)`` in order of first
+appearance, keeping row order inside each sequence (time order: ``s`` must not run against
+``direction``). ``direction`` is ``+1`` (``s`` increasing) or ``-1`` and constant within a
+sequence. Speeds must be positive and at most 1 m/s, ``dh`` within +-20 mm and ``w`` within
+(0, 50] mm. Blank lines and lines starting with ``#`` are ignored; a UTF-8 byte-order mark
+is accepted.
 """
 
 import csv
@@ -28,8 +37,17 @@ from typing import Dict, Iterable, List, Optional, Tuple, Union
 
 import numpy as np
 
+from .context import input_matrix, MEASURED_CONTEXT, PAPER_INPUTS
+
 CSV_COLUMNS = ('build', 'layer', 'direction', 's', 'v_T', 'v_W', 'dh', 'w')
-DATASET_FORMAT_VERSION = 1
+CSV_OPTIONAL = MEASURED_CONTEXT
+DATASET_FORMAT_VERSION = 2
+#: Plausible ranges of the data, SI units (a row outside them is refused, named).
+SPEED_MAX = 1.0          # m/s, v_T and v_W
+DH_LIMIT = 0.02          # m, |dh|
+WIDTH_MAX = 0.05         # m, w
+#: A channel whose spread is below this fraction of its magnitude does not vary.
+CONSTANT_REL_STD = 1e-3
 
 PathLike = Union[str, os.PathLike]
 
@@ -45,6 +63,7 @@ class Sequence:
         s: path position at the end of each period, ``[T]``, m.
         u: inputs ``[T, 2]`` = ``[v_T, v_W]``, m/s (must be finite).
         y: outputs ``[T, 2]`` = ``[dh, w]``, m (NaN = missing).
+        context: further per-sample values by name, ``[T]`` each (NaN = missing).
     """
 
     build: str
@@ -53,6 +72,7 @@ class Sequence:
     s: np.ndarray
     u: np.ndarray
     y: np.ndarray
+    context: Dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         self.build = str(self.build)
@@ -67,6 +87,14 @@ class Sequence:
                              f'{self.s.shape}, {self.u.shape}, {self.y.shape}')
         if not np.all(np.isfinite(self.u)):
             raise ValueError(f'sequence {self.key}: u must be finite')
+        ctx = {}
+        for name, col in dict(self.context or {}).items():
+            col = np.asarray(col, dtype=float).reshape(-1)
+            if col.shape != (t_len,):
+                raise ValueError(f'sequence {self.key}: context {name!r} has {col.shape[0]} '
+                                 f'samples, expected {t_len}')
+            ctx[str(name)] = col
+        self.context = ctx
 
     @property
     def key(self) -> Tuple[str, int]:
@@ -81,26 +109,52 @@ class Sequence:
         return (self.key == other.key and self.direction == other.direction
                 and np.array_equal(self.s, other.s, equal_nan=True)
                 and np.array_equal(self.u, other.u, equal_nan=True)
-                and np.array_equal(self.y, other.y, equal_nan=True))
+                and np.array_equal(self.y, other.y, equal_nan=True)
+                and sorted(self.context) == sorted(other.context)
+                and all(np.array_equal(v, other.context[k], equal_nan=True)
+                        for k, v in self.context.items()))
 
 
 # ---------------------------------------------------------------------- normalisation
-def compute_normalisation(seqs: Iterable[Sequence], min_std: float = 1e-9) -> Dict[str, list]:
-    """Per-channel mean and std of ``u`` (m/s) and ``y`` (m, NaN ignored) over all samples.
+def varies(values: np.ndarray) -> bool:
+    """True when the finite values spread by more than CONSTANT_REL_STD of their size."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size < 2:
+        return False
+    return float(np.std(v)) > CONSTANT_REL_STD * max(float(np.mean(np.abs(v))), 1e-12)
 
-    ``min_std`` floors each std (SI units) so that constant channels do not divide by zero.
+
+def compute_normalisation(seqs: Iterable[Sequence], inputs=PAPER_INPUTS) -> Dict[str, list]:
+    """Per-channel mean and std of the model inputs and of ``y`` over all samples (NaN ignored).
+
+    Returns ``u_mean``, ``u_std`` (one entry per name in ``inputs``, SI units), ``u_active``
+    (1 for an input that varies in the data, 0 for one that does not: the model gets no
+    sensitivity to it), ``y_mean``, ``y_std`` (m) and ``y_active`` (0 for an output without
+    any measurement, which the model does not predict).  Inactive channels get mean 0 (inputs:
+    their constant value) and std 1.
     """
     seqs = list(seqs)
     if not seqs:
         raise ValueError('no sequences')
-    u = np.concatenate([q.u for q in seqs])
+    inputs = tuple(inputs)
+    z = np.concatenate([input_matrix(q, inputs) for q in seqs])
     y = np.concatenate([q.y for q in seqs])
-    if np.any(np.sum(np.isfinite(y), axis=0) == 0):
-        raise ValueError('an output channel has no finite samples')
-    return {'u_mean': np.mean(u, axis=0).tolist(),
-            'u_std': np.maximum(np.std(u, axis=0), min_std).tolist(),
-            'y_mean': np.nanmean(y, axis=0).tolist(),
-            'y_std': np.maximum(np.nanstd(y, axis=0), min_std).tolist()}
+    out = {'u_mean': [], 'u_std': [], 'u_active': [], 'y_mean': [], 'y_std': [], 'y_active': []}
+    for j in range(z.shape[1]):
+        col = z[:, j]
+        fin = col[np.isfinite(col)]
+        act = varies(fin)
+        out['u_mean'].append(float(np.mean(fin)) if fin.size else 0.0)
+        out['u_std'].append(float(np.std(fin)) if act else 1.0)
+        out['u_active'].append(1.0 if act else 0.0)
+    for j in range(2):
+        fin = y[:, j][np.isfinite(y[:, j])]
+        act = fin.size > 0
+        out['y_mean'].append(float(np.mean(fin)) if act else 0.0)
+        out['y_std'].append(float(max(np.std(fin), 1e-9)) if act else 1.0)
+        out['y_active'].append(1.0 if act else 0.0)
+    return out
 
 
 # ------------------------------------------------------------------------ fingerprint
@@ -116,7 +170,15 @@ def fingerprint(seqs: Iterable[Sequence]) -> str:
         h.update(np.array([len(b)], dtype='<i8').tobytes())
         h.update(b)
         h.update(np.array([q.layer, q.direction, len(q)], dtype='<i8').tobytes())
-        for arr in (q.s, q.u, q.y):
+        arrays = [q.s, q.u, q.y]
+        for name in sorted(q.context):
+            if not np.any(np.isfinite(q.context[name])):
+                continue  # an all-missing column is the same as none
+            n = name.encode('utf-8')
+            h.update(np.array([len(n)], dtype='<i8').tobytes())
+            h.update(n)
+            arrays.append(q.context[name])
+        for arr in arrays:
             a = np.where(np.isnan(arr), np.nan, arr).astype('<f8')
             h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
@@ -233,6 +295,9 @@ def save_dataset(path: PathLike, data: Union[Dataset, List[Sequence]]) -> Path:
         'u': np.concatenate([q.u for q in seqs]) if seqs else np.zeros((0, 2)),
         'y': np.concatenate([q.y for q in seqs]) if seqs else np.zeros((0, 2)),
     }
+    for name in sorted({n for q in seqs for n in q.context}):
+        arrays['ctx_' + name] = np.concatenate(
+            [q.context.get(name, np.full(len(q), np.nan)) for q in seqs])
     npz = stem.with_suffix('.npz')
     tmp = stem.with_name(stem.name + '.tmp.npz')
     np.savez_compressed(tmp, **arrays)
@@ -257,16 +322,19 @@ def load_dataset(path: PathLike) -> Dataset:
         meta = json.loads(js.read_text())
         with np.load(npz, allow_pickle=False) as z:
             arr = {k: z[k] for k in ('build', 'layer', 'direction', 'length', 's', 'u', 'y')}
+            ctx = {k[4:]: z[k] for k in z.files if k.startswith('ctx_')}
     except (OSError, ValueError, KeyError) as exc:
         raise ValueError(f'cannot read dataset {stem}: {exc}') from exc
-    if meta.get('format_version') != DATASET_FORMAT_VERSION:
+    if meta.get('format_version') not in (1, DATASET_FORMAT_VERSION):
         raise ValueError(f'{js}: unsupported format_version {meta.get("format_version")!r}')
     seqs = []
     start = 0
     for i, n in enumerate(arr['length'].tolist()):
         sl = slice(start, start + n)
         seqs.append(Sequence(str(arr['build'][i]), int(arr['layer'][i]),
-                             int(arr['direction'][i]), arr['s'][sl], arr['u'][sl], arr['y'][sl]))
+                             int(arr['direction'][i]), arr['s'][sl], arr['u'][sl], arr['y'][sl],
+                             {k: v[sl] for k, v in ctx.items()
+                              if np.any(np.isfinite(v[sl]))}))
         start += n
     if fingerprint(seqs) != meta.get('fingerprint'):
         raise ValueError(f'{npz}: data does not match the fingerprint in {js.name}')
@@ -296,18 +364,32 @@ def _int(cell: str, name: str, where: str) -> int:
         raise ValueError(f'{where}: {name}={cell!r} is not an integer') from None
 
 
+def _check_row(where: str, vals: list) -> None:
+    s_, vt, vw, dh, w = vals
+    for name, v in (('v_T', vt), ('v_W', vw)):
+        if not 0.0 < v <= SPEED_MAX:
+            raise ValueError(f'{where}: {name}={v!r} m/s is outside (0, {SPEED_MAX}] m/s '
+                             f'(speeds in m/s, SI units)')
+    if not math.isnan(dh) and abs(dh) > DH_LIMIT:
+        raise ValueError(f'{where}: dh={dh!r} m is outside +-{DH_LIMIT} m (heights in m)')
+    if not math.isnan(w) and not 0.0 < w <= WIDTH_MAX:
+        raise ValueError(f'{where}: w={w!r} m is outside (0, {WIDTH_MAX}] m (widths in m)')
+
+
 def read_csv(path: PathLike) -> List[Sequence]:
     """Read the CSV time-series format (see the module docstring) into sequences.
 
     Raises:
         ValueError: with ``<path>:<line>:`` for a bad header, wrong column count, unparsable or
-            non-finite number, missing ``s``/``v_T``/``v_W``, or a direction change within a
+            non-finite number, missing ``s``/``v_T``/``v_W``, a value outside the plausible
+            ranges, ``s`` running against ``direction``, or a direction change within a
             sequence.
     """
     path = Path(path)
     groups: Dict[Tuple[str, int], dict] = {}
     header = None
-    with open(path, newline='') as fh:
+    optional: List[str] = []
+    with open(path, newline='', encoding='utf-8-sig') as fh:
         reader = csv.reader(fh)
         for row in reader:
             line = reader.line_num
@@ -316,10 +398,16 @@ def read_csv(path: PathLike) -> List[Sequence]:
                 continue
             if header is None:
                 names = [c.strip() for c in row]
-                if sorted(names) != sorted(CSV_COLUMNS) or len(set(names)) != len(names):
-                    raise ValueError(f'{where}: header must have the columns '
-                                     f'{",".join(CSV_COLUMNS)}, got {",".join(names)}')
+                missing = [n for n in CSV_COLUMNS if n not in names]
+                unknown = [n for n in names if n not in CSV_COLUMNS + CSV_OPTIONAL]
+                if missing or unknown or len(set(names)) != len(names):
+                    raise ValueError(
+                        f'{where}: header must have the columns {",".join(CSV_COLUMNS)} '
+                        f'(optional: {",".join(CSV_OPTIONAL)}), got {",".join(names)}'
+                        + (f'; missing {",".join(missing)}' if missing else '')
+                        + (f'; unknown {",".join(unknown)}' if unknown else ''))
                 header = {n: i for i, n in enumerate(names)}
+                optional = [n for n in CSV_OPTIONAL if n in header]
                 continue
             if len(row) != len(header):
                 raise ValueError(f'{where}: expected {len(header)} columns, got {len(row)}')
@@ -329,19 +417,29 @@ def read_csv(path: PathLike) -> List[Sequence]:
                 raise ValueError(f'{where}: build is empty')
             layer = _int(cell['layer'], 'layer', where)
             direction = _int(cell['direction'], 'direction', where)
+            if direction not in (1, -1):
+                raise ValueError(f'{where}: direction={direction} must be 1 or -1')
             vals = [_float(cell[n], n, where, n in ('dh', 'w'))
                     for n in ('s', 'v_T', 'v_W', 'dh', 'w')]
-            g = groups.setdefault((build, layer), {'direction': direction, 'rows': []})
+            _check_row(where, vals)
+            vals += [_float(cell[n], n, where, True) for n in optional]
+            g = groups.setdefault((build, layer), {'direction': direction, 'rows': [],
+                                                   'line': line})
             if g['direction'] != direction:
                 raise ValueError(f'{where}: direction {direction} differs from {g["direction"]} '
                                  f'earlier in build {build!r} layer {layer}')
+            if g['rows'] and direction * (vals[0] - g['rows'][-1][0]) < -1e-3:
+                raise ValueError(f'{where}: s={vals[0]!r} m runs against direction {direction} '
+                                 f'(previous row s={g["rows"][-1][0]!r}); rows of a layer must '
+                                 f'be in time order and s follow the torch')
             g['rows'].append(vals)
     if header is None:
         raise ValueError(f'{path}:1: empty file, header expected')
     seqs = []
     for (build, layer), g in groups.items():
-        a = np.array(g['rows'], dtype=float).reshape(-1, 5)
-        seqs.append(Sequence(build, layer, g['direction'], a[:, 0], a[:, 1:3], a[:, 3:5]))
+        a = np.array(g['rows'], dtype=float).reshape(-1, 5 + len(optional))
+        ctx = {n: a[:, 5 + k] for k, n in enumerate(optional) if np.any(np.isfinite(a[:, 5 + k]))}
+        seqs.append(Sequence(build, layer, g['direction'], a[:, 0], a[:, 1:3], a[:, 3:5], ctx))
     return seqs
 
 
@@ -353,13 +451,17 @@ def write_csv(path: PathLike, seqs: Iterable[Sequence]) -> Path:
     """Write sequences in the CSV time-series format (exact float round trip, NaN -> empty)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    seqs = list(seqs)
+    extra = [n for n in CSV_OPTIONAL if any(n in q.context for q in seqs)]
     with open(path, 'w', newline='') as fh:
         wr = csv.writer(fh, lineterminator='\n')
-        wr.writerow(CSV_COLUMNS)
+        wr.writerow(CSV_COLUMNS + tuple(extra))
         for q in seqs:
+            cols = [q.context.get(n, np.full(len(q), np.nan)) for n in extra]
             for k in range(len(q)):
                 wr.writerow([q.build, q.layer, q.direction, _fmt(q.s[k]), _fmt(q.u[k, 0]),
-                             _fmt(q.u[k, 1]), _fmt(q.y[k, 0]), _fmt(q.y[k, 1])])
+                             _fmt(q.u[k, 1]), _fmt(q.y[k, 0]), _fmt(q.y[k, 1])]
+                            + [_fmt(c[k]) for c in cols])
     return path
 
 
@@ -412,12 +514,16 @@ def make_synthetic(n_seq: int = 20, n_steps: int = 60, seed: int = 0, n_builds: 
         layer = i // n_builds
         direction = 1 if layer % 2 == 0 else -1
         s = np.cumsum(u[:, 0] * dt)
+        if direction < 0:  # the return pass runs s back
+            s = s[-1] + s[0] - s
         seqs.append(Sequence(build, layer, direction, s, u, y))
     return seqs
 
 
-def pad_batch(seqs: List[Sequence]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pad sequences into ``u [N, Tmax, 2]``, ``y [N, Tmax, 2]`` (NaN padded) and lengths ``[N]``.
+def pad_batch(seqs: List[Sequence], inputs=PAPER_INPUTS
+              ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pad sequences into model inputs ``u [N, Tmax, len(inputs)]`` (NaN where context is
+    missing), ``y [N, Tmax, 2]`` (NaN padded) and lengths ``[N]``.
 
     Padded input samples repeat the last input (harmless: all models are causal and padded
     outputs are NaN, hence masked).
@@ -428,14 +534,14 @@ def pad_batch(seqs: List[Sequence]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]
     t_max = int(lengths.max())
     if t_max == 0:
         raise ValueError('all sequences are empty')
-    u = np.zeros((len(seqs), t_max, 2))
+    u = np.zeros((len(seqs), t_max, len(inputs)))
     y = np.full((len(seqs), t_max, 2), np.nan)
     for i, q in enumerate(seqs):
         n = len(q)
         if n == 0:
             continue
-        u[i, :n] = q.u
-        u[i, n:] = q.u[-1]
+        u[i, :n] = input_matrix(q, inputs)
+        u[i, n:] = u[i, n - 1]
         y[i, :n] = q.y
     return u, y, lengths
 

@@ -12,7 +12,12 @@ Metadata keys written by :func:`save_model` (user-supplied keys are kept as well
     structure       'rnn' | 'lstm' | 'gru' | 'narx'
     size            hidden size / NARX history length
     narx_hidden     NARX hidden width
-    normalisation   {u_mean, u_std (m/s), y_mean, y_std (m)}
+    normalisation   {u_mean, u_std, u_active (per input), y_mean, y_std (m), y_active}
+    inputs          input names: v_T, v_W, then context (waam_model.core.context)
+    outputs         the outputs the model predicts: a subset of [dh, w]
+    identified      {input name: bool}: False where the training data did not vary the
+                    input, so the model has no sensitivity to it (its J column is 0)
+    sample_basis    {kind: 'time', period: s} (one step per control period)
     data_fingerprint  sha256 of the training data (dataset.fingerprint) or None
     metrics         dict, e.g. training.evaluate() output
     version         int (default 1), parent_version int or None
@@ -32,7 +37,14 @@ from typing import Tuple, Union
 import numpy as np
 import torch
 
+from .context import PAPER_INPUTS
 from .models import make_model, ProcessModel, STRUCTURES
+
+#: Largest model a file may declare (hidden size or NARX history / width): checked before
+#: anything is allocated.
+MAX_SIZE = 1024
+#: Largest weights file read, bytes.
+MAX_WEIGHTS_BYTES = 64 * 1024 * 1024
 
 FORMAT_VERSION = 1
 
@@ -105,6 +117,10 @@ def save_model(model: ProcessModel, path_stem: PathLike, metadata: dict = None) 
         'size': model.size,
         'narx_hidden': model.narx_hidden,
         'normalisation': model.normalisation(),
+        'inputs': list(model.inputs),
+        'outputs': [n for n, a in zip(('dh', 'w'), model.outputs_active) if a],
+        'identified': dict(zip(model.inputs, model.identified)),
+        'sample_basis': metadata.get('sample_basis') or {'kind': 'time', 'period': 0.1},
         'data_fingerprint': metadata.get('data_fingerprint'),
         'metrics': metadata.get('metrics', {}),
         'version': int(version),
@@ -138,6 +154,13 @@ def read_metadata(path: PathLike) -> dict:
             raise ModelFileError(f'{js}: metadata lacks {key!r}')
     if meta['structure'] not in STRUCTURES:
         raise ModelFileError(f'{js}: unknown structure {meta["structure"]!r}')
+    for key in ('size', 'narx_hidden'):
+        v = meta.get(key, 1)
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_SIZE:
+            raise ModelFileError(f'{js}: {key} = {v!r} is outside [1, {MAX_SIZE}]')
+    inputs = meta.get('inputs', list(PAPER_INPUTS))
+    if not isinstance(inputs, list) or not all(isinstance(n, str) for n in inputs):
+        raise ModelFileError(f'{js}: inputs must be a list of names, got {inputs!r}')
     return meta
 
 
@@ -155,6 +178,9 @@ def load_model(path: PathLike) -> Tuple[ProcessModel, dict]:
     meta = read_metadata(path)
     if not pt.is_file():
         raise ModelFileError(f'model weights {pt} do not exist')
+    if pt.stat().st_size > MAX_WEIGHTS_BYTES:
+        raise ModelFileError(f'{pt}: {pt.stat().st_size} bytes, more than the '
+                             f'{MAX_WEIGHTS_BYTES} a model file may have')
     try:
         data = pt.read_bytes()
     except OSError as exc:
@@ -171,9 +197,16 @@ def load_model(path: PathLike) -> Tuple[ProcessModel, dict]:
     if not isinstance(state, dict) or not all(
             isinstance(k, str) and torch.is_tensor(v) for k, v in state.items()):
         raise ModelFileError(f'{pt}: content is not a state_dict of tensors')
+    declared = {'rnn.weight_hh_l0': 'size', 'lin2.weight': 'narx_hidden'}
+    for key, what in declared.items():
+        t = state.get(key)
+        if t is not None and t.dim() == 2 and t.shape[1] != int(meta.get(what, 32)):
+            raise ModelFileError(f'{pt}: {key} has shape {tuple(t.shape)}, which does not '
+                                 f'match the declared {what} {meta.get(what)}')
     try:
         model = make_model(meta['structure'], int(meta['size']), norm=meta['normalisation'],
-                           narx_hidden=int(meta.get('narx_hidden', 32)))
+                           narx_hidden=int(meta.get('narx_hidden', 32)),
+                           inputs=meta.get('inputs', PAPER_INPUTS))
     except (TypeError, ValueError) as exc:
         raise ModelFileError(f'{js}: invalid model description: {exc}') from exc
     expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
@@ -192,6 +225,8 @@ def load_model(path: PathLike) -> Tuple[ProcessModel, dict]:
     model.load_state_dict(state, strict=True)
     norm_file = model.normalisation()
     for key, val in norm_file.items():
+        if key not in meta['normalisation']:
+            continue  # u_active / y_active: absent in files of paper-input models means all 1
         if not np.allclose(val, meta['normalisation'][key], rtol=1e-6, atol=0.0):
             raise ModelFileError(f'{pt}: normalisation {key} in the weights {val} differs from '
                                  f'the metadata {meta["normalisation"][key]}')

@@ -36,6 +36,7 @@ class LogLogModel:
             raise ValueError('alpha and beta must have 3 coefficients each')
         self.rms_log = np.full(2, np.nan)
         self.n_fit = np.zeros(2, dtype=int)
+        self.identified = [True, True]
 
     # ----------------------------------------------------------------------- fit
     def fit(self, u, y) -> 'LogLogModel':
@@ -46,34 +47,52 @@ class LogLogModel:
             y: outputs ``[N, 2]`` in m; samples that are NaN, non-finite or <= 0 in the output
                 being fitted (or in either input) are ignored, per output.
 
+        An input that does not vary in the data (relative spread below
+        ``dataset.CONSTANT_REL_STD``) is dropped from the regression: its exponent is 0 and
+        ``identified`` says so. An output without usable samples is not fitted: its
+        coefficients are NaN (it predicts NaN) and ``outputs`` leaves it out.
+
         Raises:
-            ValueError: fewer than 3 usable samples or inputs that do not excite both
-                ``ln v_T`` and ``ln v_W`` independently (rank-deficient regression).
+            ValueError: no output has 3 usable samples, or the inputs kept are collinear.
         """
         u = np.asarray(u, dtype=float).reshape(-1, 2)
         y = np.asarray(y, dtype=float).reshape(-1, 2)
         if len(u) != len(y):
             raise ValueError(f'u and y differ in length: {len(u)} vs {len(y)}')
+        from .dataset import varies
         with np.errstate(invalid='ignore', divide='ignore'):
             u_ok = np.all(np.isfinite(u) & (u > 0.0), axis=1)
+            keep = [varies(np.log(u[u_ok, i])) for i in range(2)]
             coefs = []
             for j, name in enumerate(('dh', 'w')):
                 ok = u_ok & np.isfinite(y[:, j]) & (y[:, j] > 0.0)
                 if ok.sum() < 3:
-                    raise ValueError(f'log-log fit of {name}: {int(ok.sum())} usable samples, '
-                                     'need >= 3')
-                x = np.column_stack([np.log(u[ok]), np.ones(int(ok.sum()))])
+                    coefs.append(np.full(3, np.nan))
+                    self.n_fit[j] = int(ok.sum())
+                    continue
+                cols = [np.log(u[ok, i]) for i in range(2) if keep[i]]
+                x = np.column_stack(cols + [np.ones(int(ok.sum()))])
                 t = np.log(y[ok, j])
                 c, _, rank, _ = np.linalg.lstsq(x, t, rcond=None)
-                if rank < 3:
-                    raise ValueError(f'log-log fit of {name}: inputs do not vary independently '
+                if rank < x.shape[1]:
+                    raise ValueError(f'log-log fit of {name}: ln v_T and ln v_W vary together '
                                      '(rank-deficient regression)')
                 r = t - x @ c
                 self.rms_log[j] = float(np.sqrt(np.mean(r * r)))
                 self.n_fit[j] = int(ok.sum())
-                coefs.append(c)
+                full = np.zeros(3)
+                full[[i for i in range(2) if keep[i]] + [2]] = c
+                coefs.append(full)
+        if not any(np.all(np.isfinite(c)) for c in coefs):
+            raise ValueError('log-log fit: no output has 3 usable samples (dh, w > 0)')
         self.alpha, self.beta = coefs
+        self.identified = keep
         return self
+
+    @property
+    def outputs(self) -> list:
+        """The outputs the model predicts (fitted coefficients)."""
+        return [n for n, c in (('dh', self.alpha), ('w', self.beta)) if np.all(np.isfinite(c))]
 
     # ------------------------------------------------------------------- evaluate
     def _exponents(self) -> np.ndarray:
@@ -114,7 +133,9 @@ class LogLogModel:
     def to_dict(self) -> dict:
         """JSON-able description (coefficients, units, fit statistics)."""
         return {'format': FORMAT, 'format_version': FORMAT_VERSION, 'units': 'SI',
-                'alpha': [float(v) for v in self.alpha], 'beta': [float(v) for v in self.beta],
+                'alpha': [None if np.isnan(v) else float(v) for v in self.alpha],
+                'beta': [None if np.isnan(v) else float(v) for v in self.beta],
+                'identified': [bool(v) for v in self.identified],
                 'rms_log': [None if np.isnan(v) else float(v) for v in self.rms_log],
                 'n_fit': [int(v) for v in self.n_fit]}
 
@@ -125,9 +146,14 @@ class LogLogModel:
             raise ValueError(f'log-log model units must be SI, got {d.get("units")!r}')
         if d.get('format', FORMAT) != FORMAT:
             raise ValueError(f'not a log-log model file (format {d.get("format")!r})')
-        m = cls(d['alpha'], d['beta'])
-        if not (np.all(np.isfinite(m.alpha)) and np.all(np.isfinite(m.beta))):
-            raise ValueError('log-log coefficients must be finite')
+        def coef(v):
+            return [np.nan if x is None else x for x in v]
+        m = cls(coef(d['alpha']), coef(d['beta']))
+        if not any(np.all(np.isfinite(c)) for c in (m.alpha, m.beta)) or \
+                np.any(np.isinf(m.alpha)) or np.any(np.isinf(m.beta)):
+            raise ValueError('log-log coefficients must be finite (null: output not fitted)')
+        if d.get('identified') is not None:
+            m.identified = [bool(v) for v in d['identified']]
         if d.get('rms_log') is not None:
             m.rms_log = np.array([np.nan if v is None else v for v in d['rms_log']], dtype=float)
         if d.get('n_fit') is not None:

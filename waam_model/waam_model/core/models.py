@@ -29,6 +29,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .context import check_inputs, PAPER_INPUTS
+
 STRUCTURES = ('rnn', 'lstm', 'gru', 'narx')
 N_U = 2
 N_Y = 2
@@ -37,23 +39,31 @@ DEFAULT_NARX_HIDDEN = 32
 Norm = Dict[str, list]
 
 
-def identity_normalisation() -> Norm:
+def identity_normalisation(n_in: int = N_U) -> Norm:
     """Return a normalisation that leaves signals unchanged (mean 0, std 1 for each channel)."""
-    return {'u_mean': [0.0, 0.0], 'u_std': [1.0, 1.0], 'y_mean': [0.0, 0.0], 'y_std': [1.0, 1.0]}
+    return {'u_mean': [0.0] * n_in, 'u_std': [1.0] * n_in, 'u_active': [1.0] * n_in,
+            'y_mean': [0.0, 0.0], 'y_std': [1.0, 1.0], 'y_active': [1.0, 1.0]}
 
 
-def _check_norm(norm: Optional[dict]) -> Norm:
+def _check_norm(norm: Optional[dict], n_in: int) -> Norm:
     if norm is None:
-        return identity_normalisation()
+        return identity_normalisation(n_in)
     out = {}
-    for key in ('u_mean', 'u_std', 'y_mean', 'y_std'):
+    sizes = {'u_mean': n_in, 'u_std': n_in, 'u_active': n_in, 'y_mean': N_Y, 'y_std': N_Y,
+             'y_active': N_Y}
+    for key, n in sizes.items():
         if key not in norm:
+            if key.endswith('_active'):
+                out[key] = [1.0] * n
+                continue
             raise ValueError(f'normalisation is missing {key!r}')
         val = np.asarray(norm[key], dtype=float).reshape(-1)
-        if val.shape != (2,) or not np.all(np.isfinite(val)):
-            raise ValueError(f'normalisation {key!r} must be 2 finite numbers, got {norm[key]!r}')
+        if val.shape != (n,) or not np.all(np.isfinite(val)):
+            raise ValueError(f'normalisation {key!r} must be {n} finite numbers, got {norm[key]!r}')
         if key.endswith('_std') and np.any(val <= 0.0):
             raise ValueError(f'normalisation {key!r} must be positive, got {val.tolist()}')
+        if key.endswith('_active') and not np.all((val == 0.0) | (val == 1.0)):
+            raise ValueError(f'normalisation {key!r} must hold 0 or 1, got {val.tolist()}')
         out[key] = [float(v) for v in val]
     return out
 
@@ -64,19 +74,26 @@ class ProcessModel(nn.Module):
     Args:
         structure: one of ``'rnn'`` (Elman, tanh), ``'lstm'``, ``'gru'``, ``'narx'``.
         size: hidden-state size (rnn/lstm/gru) or history length ``n`` (narx), >= 1.
-        norm: dict with ``u_mean``, ``u_std`` (m/s) and ``y_mean``, ``y_std`` (m), two values
-            each; ``None`` means identity.
+        norm: dict with ``u_mean``, ``u_std`` (one value per input, SI units), ``u_active`` (0
+            for an input the data did not vary: it enters as 0 and gets no sensitivity),
+            ``y_mean``, ``y_std`` (m) and ``y_active`` (0 for an output the data did not
+            measure); ``None`` means identity.
         narx_hidden: units in each of the two NARX hidden layers (ignored otherwise).
+        inputs: input names, ``v_T``, ``v_W`` first, then context
+            (:mod:`waam_model.core.context`); default the paper's two.
 
     Attributes:
-        u_mean, u_std, y_mean, y_std: normalisation buffers, shape ``(2,)``, SI units.
+        u_mean, u_std, u_active: input normalisation buffers, shape ``(n_in,)``, SI units
+            (``u_active`` is not saved in the state dict; it comes with the normalisation).
+        y_mean, y_std: output normalisation buffers, shape ``(2,)``, m.
+        outputs_active: which of (dh, w) the model predicts.
         rnn: the ``torch.nn.RNN/LSTM/GRU`` (one layer, batch_first) for recurrent structures.
         out: ``nn.Linear(size, 2)``, the output map ``C x + d`` in normalised units.
         lin1, lin2, lin3: the NARX layers ``4n -> h -> h -> 2``.
     """
 
     def __init__(self, structure: str, size: int, norm: Optional[dict] = None,
-                 narx_hidden: int = DEFAULT_NARX_HIDDEN):
+                 narx_hidden: int = DEFAULT_NARX_HIDDEN, inputs=PAPER_INPUTS):
         super().__init__()
         if structure not in STRUCTURES:
             raise ValueError(f'structure must be one of {STRUCTURES}, got {structure!r}')
@@ -87,18 +104,23 @@ class ProcessModel(nn.Module):
         self.structure = structure
         self.size = int(size)
         self.narx_hidden = int(narx_hidden)
-        norm = _check_norm(norm)
-        for key, val in norm.items():
-            self.register_buffer(key, torch.tensor(val, dtype=torch.float32))
+        self.inputs = check_inputs(inputs)
+        self.n_in = n_in = len(self.inputs)
+        norm = _check_norm(norm, n_in)
+        for key in ('u_mean', 'u_std', 'y_mean', 'y_std'):
+            self.register_buffer(key, torch.tensor(norm[key], dtype=torch.float32))
+        self.register_buffer('u_active', torch.tensor(norm['u_active'], dtype=torch.float32),
+                             persistent=False)
+        self.outputs_active = tuple(bool(v) for v in norm['y_active'])
         if structure == 'rnn':
-            self.rnn = nn.RNN(N_U, self.size, nonlinearity='tanh', batch_first=True)
+            self.rnn = nn.RNN(n_in, self.size, nonlinearity='tanh', batch_first=True)
         elif structure == 'lstm':
-            self.rnn = nn.LSTM(N_U, self.size, batch_first=True)
+            self.rnn = nn.LSTM(n_in, self.size, batch_first=True)
         elif structure == 'gru':
-            self.rnn = nn.GRU(N_U, self.size, batch_first=True)
+            self.rnn = nn.GRU(n_in, self.size, batch_first=True)
         if structure == 'narx':
             n = self.size
-            self.lin1 = nn.Linear(N_Y * n + N_U * n, self.narx_hidden)
+            self.lin1 = nn.Linear(N_Y * n + n_in * n, self.narx_hidden)
             self.lin2 = nn.Linear(self.narx_hidden, self.narx_hidden)
             self.lin3 = nn.Linear(self.narx_hidden, N_Y)
         else:
@@ -107,12 +129,20 @@ class ProcessModel(nn.Module):
     # ----------------------------------------------------------------- description
     def config(self) -> dict:
         """Return the constructor arguments other than the normalisation."""
-        return {'structure': self.structure, 'size': self.size, 'narx_hidden': self.narx_hidden}
+        return {'structure': self.structure, 'size': self.size, 'narx_hidden': self.narx_hidden,
+                'inputs': list(self.inputs)}
 
     def normalisation(self) -> Norm:
-        """Return the normalisation buffers as plain lists (SI units)."""
-        return {k: [float(v) for v in getattr(self, k).detach().cpu().tolist()]
-                for k in ('u_mean', 'u_std', 'y_mean', 'y_std')}
+        """Return the normalisation as plain lists (SI units)."""
+        out = {k: [float(v) for v in getattr(self, k).detach().cpu().tolist()]
+               for k in ('u_mean', 'u_std', 'u_active', 'y_mean', 'y_std')}
+        out['y_active'] = [1.0 if a else 0.0 for a in self.outputs_active]
+        return out
+
+    @property
+    def identified(self) -> list:
+        """Per input, whether the training data varied it (the model has a sensitivity)."""
+        return [bool(v) for v in self.u_active.tolist()]
 
     @property
     def state_dim(self) -> int:
@@ -120,7 +150,7 @@ class ProcessModel(nn.Module):
         if self.structure == 'lstm':
             return 2 * self.size
         if self.structure == 'narx':
-            return N_Y * self.size + N_U * (self.size - 1)
+            return N_Y * self.size + self.n_in * (self.size - 1)
         return self.size
 
     def extra_repr(self) -> str:
@@ -128,8 +158,11 @@ class ProcessModel(nn.Module):
 
     # ------------------------------------------------------------- normalisation
     def normalise_u(self, u: torch.Tensor) -> torch.Tensor:
-        """SI input (m/s) -> dimensionless input."""
-        return (u - self.u_mean) / self.u_std
+        """SI input (m/s; context in its units) -> dimensionless input.
+
+        An input the data did not vary enters as 0, and so does missing context (NaN).
+        """
+        return torch.nan_to_num((u - self.u_mean) / self.u_std * self.u_active, nan=0.0)
 
     def normalise_y(self, y: torch.Tensor) -> torch.Tensor:
         """SI output (m) -> dimensionless output."""
@@ -140,16 +173,19 @@ class ProcessModel(nn.Module):
         return yn * self.y_std + self.y_mean
 
     def _pads(self) -> Tuple[torch.Tensor, torch.Tensor]:
-        """Normalised values of the physical zero used to pad the NARX histories."""
-        return -self.u_mean / self.u_std, -self.y_mean / self.y_std
+        """Normalised values of the physical zero used to pad the NARX histories (context:
+        its mean)."""
+        pad_u = -self.u_mean / self.u_std * self.u_active
+        pad_u = torch.cat([pad_u[:N_U], torch.zeros_like(pad_u[N_U:])])
+        return pad_u, -self.y_mean / self.y_std
 
     # ------------------------------------------------------------------- forward
     def forward(self, u: torch.Tensor, y_teacher: Optional[torch.Tensor] = None) -> torch.Tensor:
         """Predict a batch of layer output sequences from their input sequences.
 
         Args:
-            u: inputs ``[B, T, 2]`` (or ``[T, 2]``), ``[v_T, v_W]`` in m/s; every sequence starts
-                at a layer start (``x_0 = 0``).
+            u: inputs ``[B, T, n_in]`` (or ``[T, n_in]``), ``[v_T, v_W]`` in m/s and the
+                context; every sequence starts at a layer start (``x_0 = 0``).
             y_teacher: NARX only, optional measured outputs ``[B, T, 2]`` in m for teacher
                 forcing; ignored by the recurrent structures.
 
@@ -187,7 +223,8 @@ class ProcessModel(nn.Module):
         n = self.size
         bsz, t_len, _ = un.shape
         pad_u, pad_y = self._pads()
-        upad = torch.cat([pad_u.expand(bsz, n - 1, N_U), un], dim=1)
+        n_in = self.n_in
+        upad = torch.cat([pad_u.expand(bsz, n - 1, n_in), un], dim=1)
         # window for sample k, newest first: [u_k, u_{k-1}, ..., u_{k-n+1}]
         uwin = torch.cat([upad[:, n - 1 - j:n - 1 - j + t_len] for j in range(n)], dim=-1)
         w1 = self.lin1.weight
@@ -220,10 +257,10 @@ class ProcessModel(nn.Module):
         pad_u, pad_y = self._pads()
         n = self.size
         return (pad_y.repeat(n).expand(batch_size, N_Y * n).clone(),
-                pad_u.repeat(n - 1).expand(batch_size, N_U * (n - 1)).clone())
+                pad_u.repeat(n - 1).expand(batch_size, self.n_in * (n - 1)).clone())
 
     def step(self, u: torch.Tensor, state=None):
-        """Advance one control period: ``(u_k [B, 2] m/s, x_k) -> (yhat_k [B, 2] m, x_{k+1})``.
+        """Advance one control period: ``(u_k [B, n_in], x_k) -> (yhat_k [B, 2] m, x_{k+1})``.
 
         This is the framework single-step path (used for timing comparisons and tests); the
         per-tick controller path is :class:`waam_model.core.fastpath.OnlinePredictor`.
@@ -241,7 +278,7 @@ class ProcessModel(nn.Module):
         x1 = torch.tanh(self.lin1(torch.cat([yhist, un, uhist], dim=-1)))
         yn = self.lin3(torch.tanh(self.lin2(x1)))
         new_state = (torch.cat([yn, yhist], dim=-1)[:, :N_Y * n],
-                     torch.cat([un, uhist], dim=-1)[:, :N_U * (n - 1)])
+                     torch.cat([un, uhist], dim=-1)[:, :self.n_in * (n - 1)])
         return self.denormalise_y(yn), new_state
 
     def copy(self) -> 'ProcessModel':
@@ -288,7 +325,7 @@ class ElmanBPTT(torch.autograd.Function):
 
 
 def make_model(structure: str, size: int, norm: Optional[dict] = None, seed: int = 0,
-               narx_hidden: int = DEFAULT_NARX_HIDDEN) -> ProcessModel:
+               narx_hidden: int = DEFAULT_NARX_HIDDEN, inputs=PAPER_INPUTS) -> ProcessModel:
     """Build a freshly initialised :class:`ProcessModel`.
 
     Args:
@@ -299,10 +336,11 @@ def make_model(structure: str, size: int, norm: Optional[dict] = None, seed: int
         seed: seed of the weight initialisation (PyTorch default schemes); the global torch RNG
             is left untouched.
         narx_hidden: NARX hidden-layer width (default 32).
+        inputs: input names (see :class:`ProcessModel`).
     """
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
-        return ProcessModel(structure, size, norm=norm, narx_hidden=narx_hidden)
+        return ProcessModel(structure, size, norm=norm, narx_hidden=narx_hidden, inputs=inputs)
 
 
 def as_tensor(x: Union[np.ndarray, torch.Tensor, list], like: torch.Tensor) -> torch.Tensor:
@@ -313,6 +351,6 @@ def as_tensor(x: Union[np.ndarray, torch.Tensor, list], like: torch.Tensor) -> t
 
 @torch.no_grad()
 def simulate(model: ProcessModel, u: np.ndarray) -> np.ndarray:
-    """Free-run ``model`` on one layer's inputs ``u [T, 2]`` (m/s) -> outputs ``[T, 2]`` (m)."""
+    """Free-run ``model`` on one layer's inputs ``u [T, n_in]`` -> outputs ``[T, 2]`` (m)."""
     ut = as_tensor(np.asarray(u, dtype=float), model.u_mean)
     return model(ut).cpu().numpy().astype(float)

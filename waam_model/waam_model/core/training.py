@@ -40,6 +40,7 @@ class TrainResult:
         best_loss: the loss/MSE of ``best_state``.
         seconds: wall-clock training time (s).
         device: the device the model was trained on.
+        epochs_run: epochs actually run (fewer than asked when early stopping ended it).
     """
 
     train_loss: List[float]
@@ -50,6 +51,7 @@ class TrainResult:
     best_loss: float
     seconds: float
     device: str
+    epochs_run: int = 0
 
 
 class Batch:
@@ -64,14 +66,17 @@ class Batch:
     """
 
     def __init__(self, model: ProcessModel, seqs: List[Sequence], device=None):
-        u, y, lengths = pad_batch(list(seqs))
+        u, y, lengths = pad_batch(list(seqs), model.inputs)
         ref = model.u_mean
         dev = ref.device if device is None else torch.device(device)
         ut = torch.as_tensor(u, dtype=ref.dtype, device=dev)
         yt = torch.as_tensor(y, dtype=ref.dtype, device=dev)
-        self.un = (ut - model.u_mean.to(dev)) / model.u_std.to(dev)
+        self.un = torch.nan_to_num((ut - model.u_mean.to(dev)) / model.u_std.to(dev)
+                                   * model.u_active.to(dev), nan=0.0)
         self.yn_teacher = (yt - model.y_mean.to(dev)) / model.y_std.to(dev)
-        self.mask = torch.isfinite(self.yn_teacher).to(ref.dtype)
+        active = torch.tensor([1.0 if a else 0.0 for a in model.outputs_active],
+                              dtype=ref.dtype, device=dev)
+        self.mask = torch.isfinite(self.yn_teacher).to(ref.dtype) * active
         self.yn = torch.nan_to_num(self.yn_teacher, nan=0.0)
         self.lengths = lengths
         self.n_valid = float(self.mask.sum().item())
@@ -119,7 +124,7 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
           seed: int = 0, progress: bool = True, device: str = 'cpu', log_every: int = 10,
           batch_size: Optional[int] = None, lr_min_frac: float = 0.1, grad_clip: float = 1.0,
           weight_decay: float = 0.0, teacher_forcing: bool = False,
-          restore_best: bool = True) -> TrainResult:
+          restore_best: bool = True, patience: Optional[int] = None) -> TrainResult:
     """Train ``model`` in place on whole-layer sequences.
 
     Args:
@@ -139,6 +144,8 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
         weight_decay: Adam L2 weight decay.
         teacher_forcing: NARX only; train series-parallel on measured outputs.
         restore_best: load ``best_state`` into the model before returning.
+        patience: with validation data, stop once this many epochs have passed without a
+            new best validation MSE (``None`` or 0: run every epoch).
     """
     train_seqs = list(train_seqs)
     val_seqs = list(val_seqs) if val_seqs else []
@@ -197,6 +204,8 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
                 val_mse.append(vm)
                 if vm < best_loss:
                     best_loss, best_epoch, best_state = vm, epoch, _cpu_state(model)
+                elif patience and epoch - best_epoch >= patience:
+                    break
             elif vb is None:
                 # ep_loss belongs to the weights before this epoch's update
                 if ep_loss < best_loss:
@@ -217,7 +226,7 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
     finally:
         model.to(orig_dev)
     return TrainResult(hist, val_epochs, val_mse, best_state, best_epoch, float(best_loss),
-                       time.perf_counter() - t0, str(dev))
+                       time.perf_counter() - t0, str(dev), len(hist))
 
 
 def _cpu_state(model: ProcessModel) -> Dict[str, torch.Tensor]:
@@ -250,13 +259,15 @@ def evaluate(model: ProcessModel, seqs: List[Sequence]) -> Dict[str, float]:
     Returns:
         ``mse_norm`` (normalised MSE, the training loss), ``mae_dh``, ``mae_w`` (mean absolute
         error, m), ``p95_dh``, ``p95_w`` (95th percentile absolute error, m), ``n_dh``, ``n_w``
-        (valid samples). Channels without valid samples give NaN.
+        (measured samples). Channels without measured samples, or that the model does not
+        predict, give NaN.
     """
     seqs = list(seqs)
     if not seqs:
         raise ValueError('no sequences to evaluate')
     preds = predict_sequences(model, seqs)
     err = np.concatenate([p - q.y for p, q in zip(preds, seqs)])
+    err[:, [not a for a in model.outputs_active]] = np.nan
     y_std = np.array(model.normalisation()['y_std'])
     en = err / y_std
     valid = np.isfinite(en)

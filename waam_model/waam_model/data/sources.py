@@ -99,8 +99,12 @@ def _record_to_sequence(msg, build: str, where: str) -> Sequence:
     y = np.column_stack([arrays['layer_height'], arrays['width']])
     keep = np.all(np.isfinite(u), axis=1) & np.isfinite(s)
     y = np.where(np.isfinite(y), y, np.nan)
+    ctx = {}
+    temp = np.asarray(getattr(msg, 'temperature', []), dtype=float).reshape(-1)
+    if temp.shape == s.shape and np.any(np.isfinite(temp)):
+        ctx['temperature'] = np.where(np.isfinite(temp), temp, np.nan)[keep]
     return Sequence(build=build, layer=int(stats.layer), direction=int(stats.direction),
-                    s=s[keep], u=u[keep], y=y[keep])
+                    s=s[keep], u=u[keep], y=y[keep], context=ctx)
 
 
 def read_bag_sequences(bag_path: PathLike, topic: str = 'layer_record') -> List[Sequence]:

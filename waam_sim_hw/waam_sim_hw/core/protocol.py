@@ -123,3 +123,35 @@ def check_plant(obj) -> None:
     seed = inspect.signature(obj.reset).parameters['seed']
     if seed.default is seed.empty:
         raise TypeError("plant method 'reset' must give 'seed' a default (None)")
+
+
+DEFAULT_PLANT = 'waam_sim_hw.core.plant:ThinWallPlant'
+
+
+def load_plant(spec: str = DEFAULT_PLANT, preset: str = ''):
+    """Instantiate the plant class named ``module:Class`` and check it follows the protocol.
+
+    A class with a ``from_preset(path)`` classmethod gets ``preset`` (``''``: its default).
+
+    Raises:
+        ValueError: naming what is wrong (form, import, protocol).
+    """
+    import importlib
+    module_name, _, cls_name = str(spec).partition(':')
+    if not module_name or not cls_name:
+        raise ValueError('plant %r is not of the form module:Class' % spec)
+    try:
+        cls = getattr(importlib.import_module(module_name), cls_name)
+    except (ImportError, AttributeError) as err:
+        raise ValueError('cannot load plant %r (%s)' % (spec, err)) from None
+    if hasattr(cls, 'from_preset'):
+        plant = cls.from_preset(preset or None)
+    elif preset:
+        raise ValueError('plant %r takes no material preset (no from_preset)' % spec)
+    else:
+        plant = cls()
+    try:
+        check_plant(plant)
+    except TypeError as err:
+        raise ValueError('plant %r does not follow the plant protocol: %s' % (spec, err)) from None
+    return plant
