@@ -4,17 +4,67 @@ the log-log baseline, model/data files and the NumPy per-tick predictor.
 Units throughout: inputs ``[v_T, v_W]`` in m/s, outputs ``[dh, w]`` in m.
 """
 
-from .analysis import constant_input_response, settling_step, spectral_radius_along, state_norms
-from .dataset import (compute_normalisation, CSV_COLUMNS, Dataset, fingerprint, load_dataset,
-                      make_synthetic, pad_batch, read_csv, save_dataset, select, Sequence,
-                      split_by_group, split_keys, synthetic_plant, write_csv)
-from .fastpath import agreement, OnlinePredictor, random_inputs, time_per_step
-from .finetune import finetune, FineTuneResult, holdout_masks, regularisation_distance
-from .io import load_model, model_paths, ModelFileError, read_metadata, save_model
-from .loglog import fit_sequences, LogLogModel
-from .models import (identity_normalisation, make_model, ProcessModel, simulate,
-                     STRUCTURES)
-from .training import Batch, evaluate, masked_mse, predict_sequences, train, TrainResult
+import importlib
+
+# Imported on first use (PEP 562), so that a node needing only the log-log model or the
+# dataset helpers never imports torch (the controller's memory stays that of numpy).
+_WHERE = {
+    'Batch': 'training',
+    'CSV_COLUMNS': 'dataset',
+    'Dataset': 'dataset',
+    'FineTuneResult': 'finetune',
+    'LogLogModel': 'loglog',
+    'ModelFileError': 'io',
+    'OnlinePredictor': 'fastpath',
+    'ProcessModel': 'models',
+    'STRUCTURES': 'models',
+    'Sequence': 'dataset',
+    'TrainResult': 'training',
+    'agreement': 'fastpath',
+    'compute_normalisation': 'dataset',
+    'constant_input_response': 'analysis',
+    'evaluate': 'training',
+    'finetune': 'finetune',
+    'fingerprint': 'dataset',
+    'fit_sequences': 'loglog',
+    'holdout_masks': 'finetune',
+    'identity_normalisation': 'models',
+    'load_dataset': 'dataset',
+    'load_model': 'io',
+    'make_model': 'models',
+    'make_synthetic': 'dataset',
+    'masked_mse': 'training',
+    'model_paths': 'io',
+    'pad_batch': 'dataset',
+    'predict_sequences': 'training',
+    'random_inputs': 'fastpath',
+    'read_csv': 'dataset',
+    'read_metadata': 'io',
+    'regularisation_distance': 'finetune',
+    'save_dataset': 'dataset',
+    'save_model': 'io',
+    'select': 'dataset',
+    'settling_step': 'analysis',
+    'simulate': 'models',
+    'spectral_radius_along': 'analysis',
+    'split_by_group': 'dataset',
+    'split_keys': 'dataset',
+    'state_norms': 'analysis',
+    'synthetic_plant': 'dataset',
+    'time_per_step': 'fastpath',
+    'train': 'training',
+    'write_csv': 'dataset',
+}
+
+
+def __getattr__(name):
+    mod = _WHERE.get(name)
+    if mod is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'.{mod}', __name__), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     'agreement', 'Batch', 'compute_normalisation', 'constant_input_response', 'CSV_COLUMNS',

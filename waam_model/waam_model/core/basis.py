@@ -23,27 +23,33 @@ def detect_basis(seqs: List[Sequence], period: float = 0.1) -> Tuple[str, Option
     """``('time', None)`` for rows one control period apart, ``('distance', ds)`` for rows
     ``ds`` metres of path apart.
 
-    Time basis: the median of ``|s_k - s_{k-1}| / (v_T,k period)`` is within 30 % of 1.
-    Distance basis: the steps along s are equal within 10 % while ``v_T`` varies.
+    Distance basis: the steps along s are equal within 10 % while ``v_T`` varies (or the
+    steps are equal and do not match the speed). Time basis: the median of
+    ``|s_k - s_{k-1}| / (v_T,k period)`` is within 30 % of 1.
 
     Raises:
         ValueError: the rows are neither (pass the basis explicitly).
     """
-    ratios, steps = [], []
+    from .dataset import varies
+    ratios, steps, speeds = [], [], []
     for q in seqs:
         if len(q) < 3:
             continue
         ds = np.abs(np.diff(q.s))
         steps.append(ds)
+        speeds.append(q.u[1:, 0])
         ratios.append(ds / (q.u[1:, 0] * period))
     if not steps:
         return 'time', None
     ds = np.concatenate(steps)
     r = float(np.median(np.concatenate(ratios)))
+    step = float(np.median(ds))
+    even = step > 0 and float(np.percentile(np.abs(ds - step), 90)) <= 0.1 * step
+    if even and varies(np.concatenate(speeds)):
+        return 'distance', step
     if 0.7 <= r <= 1.3:
         return 'time', None
-    step = float(np.median(ds))
-    if step > 0 and float(np.percentile(np.abs(ds - step), 90)) <= 0.1 * step:
+    if even:
         return 'distance', step
     raise ValueError(f'rows are neither {period} s control periods (median s step / (v_T '
                      f'period) = {r:.2f}) nor equal path segments (median step {1e3 * step:.3g} '
