@@ -161,3 +161,75 @@ def test_period_zero_waits_longer_only_for_an_announced_model(ros, announced):
     else:
         assert step.fallback_reason == 'model_unavailable'
     _check_invariants(rig.cmds)
+
+
+@pytest.mark.parametrize('bad', [
+    {'path_length': 0.0}, {'path_length': float('nan')}, {'s': []},
+    {'previous_height': [0.0] * 5}, {'target_height': [float('inf')] * 221},
+    {'direction': 3}, {'target_width': float('nan')}])
+def test_hostile_layer_plan_is_refused_and_the_node_lives_on(ros, bad):
+    rig = Rig(ros, 'rnn', {})
+    grid = np.linspace(0.0, 0.11, 221)
+    good = dict(build_id='t', strategy='rnn', layer=1, n_layers=2, direction=-1,
+                path_length=0.11, target_width=0.0052, s=grid.tolist(),
+                target_height=[0.0036] * 221, previous_height=[0.0018] * 221, active=True)
+    rig.plan.publish(LayerPlan(**dict(good, **bad)))
+    assert ros.spin_until(lambda: any('refused' in d.status[0].message for d in rig.diags), 5.0)
+    assert rig.node.plan is None
+    rig.wfs.publish(WireFeedState(header=Header(stamp=to_stamp(5.0)), layer=1, period=0,
+                                  arc_on=True, applied=0.0635))
+    ros.spin_for(0.3)
+    assert not rig.cmds                      # nothing commanded on a refused plan
+    rig.plan.publish(LayerPlan(**good))      # a good plan afterwards is used
+    ros.spin_for(0.2)
+    assert rig.node.plan is not None and rig.node.plan.layer == 1
+
+
+def test_height_only_model_gives_height_only_control(ros):
+    rig = Rig(ros, 'rnn', {})
+    for k in range(6):
+        stamp = to_stamp(k * 0.1)
+        rig.torch.publish(TorchState(s=0.00075 * k, direction=1, path_length=0.11,
+                                     moving=True))
+        last = rig.cmds[-1].wire_feed_rate if rig.cmds else 0.0635
+        rig.wfs.publish(WireFeedState(header=Header(stamp=stamp), period=k, arc_on=True,
+                                      applied=last))
+        rig.pred.publish(ModelPrediction(
+            header=Header(stamp=stamp), period=k, valid=True, model_version=1,
+            free_response=[0.0015, math.nan], jacobian=[-0.2, 0.0, math.nan, math.nan],
+            output_not_predicted=[False, True]))
+        n = len(rig.cmds)
+        assert ros.spin_until(lambda: len(rig.cmds) > n, 5.0)
+    assert all(not s.fallback_reason for s in rig.steps)
+    v_t = [c.torch_speed for c in rig.cmds]
+    assert v_t[-1] < v_t[0]                                      # slows to lay more height
+    assert all(c.wire_feed_rate == pytest.approx(0.0635) for c in rig.cmds)  # holds v_W
+    _check_invariants(rig.cmds)
+
+
+def test_observer_takes_the_scanner_measurement_into_the_qp(ros):
+    from waam_interfaces.msg import BeadGeometry
+    rig = Rig(ros, 'rnn', {'observer_gain': [0.5, 0.5]})
+    geo = rig.fake.create_publisher(BeadGeometry, 'bead_geometry', qos.CONTROL)
+    assert ros.spin_until(lambda: geo.get_subscription_count() > 0, 5.0)
+    used = []
+    for k in range(30):
+        rig.period(k, ybar=[0.0018, 0.0052], s=0.00075 * k)
+        used.append(rig.node.feedback.observer.d.copy())   # the correction of this tick
+        if k >= 10:   # the bead laid 10 periods ago is 0.4 mm lower than the model said
+            model = np.array(rig.steps[k - 10].predicted) - used[k - 10]
+            geo.publish(BeadGeometry(layer=0, direction=1, s=rig.steps[k - 10].s_target,
+                                     layer_height=model[0] - 0.0004, width=model[1],
+                                     valid=True))
+            ros.spin_for(0.02)
+        if k == 15:   # hostile measurements are ignored
+            geo.publish(BeadGeometry(layer=0, s=0.005, layer_height=math.nan, width=1e9,
+                                     valid=True))
+            geo.publish(BeadGeometry(layer=0, s=0.005, layer_height=1.0, valid=False))
+    assert rig.node.feedback.observer.updates >= 15
+    d = rig.node.feedback.observer.d
+    assert d[0] == pytest.approx(-0.0004, abs=5e-5) and abs(d[1]) < 5e-5
+    # the QP now sees the corrected (lower) free response and slows down to make it up
+    assert rig.steps[-1].predicted[0] < 0.0018
+    assert rig.cmds[-1].torch_speed < rig.cmds[5].torch_speed
+    _check_invariants(rig.cmds)

@@ -39,7 +39,8 @@ from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
 from waam_controller.core.qp import ControllerConfig
 from waam_controller.core.safety import Reason
 from waam_controller.core.strategies import make_strategy, ProgramStrategy, TickContext
-from waam_controller.core.targets import increment_target, PreviousLayer, target_position
+from waam_controller.core.targets import (check_plan, increment_target, PreviousLayer,
+                                          target_position)
 
 STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
 
@@ -159,6 +160,16 @@ class GeometryController(Node):
         if not msg.active:
             self.plan = None
             self._pending = None
+            return
+        why = check_plan(msg.path_length, msg.direction, msg.s, msg.target_height,
+                         msg.previous_height, msg.target_width)
+        if why is not None:
+            # Refused, never applied: the controller stays idle for this layer (no command
+            # from it), and a latched bad plan cannot crash-loop a restarted node.
+            self.get_logger().error('layer %d: layer plan refused: %s' % (msg.layer, why))
+            self.plan = None
+            self._pending = None
+            self._report_text('layer plan refused: ' + why, msg.layer)
             return
         name = msg.strategy or self.default_strategy
         if name not in STRATEGIES:
@@ -360,6 +371,15 @@ class GeometryController(Node):
         h_star = float(np.interp(s, self.target_s, self.target_h))
         dh = float(increment_target(h_star, self.prev.at(s), self.config.dh_max_target))
         return np.array([dh, self.width_target])
+
+    def _report_text(self, message: str, layer: int) -> None:
+        d = DiagnosticArray()
+        d.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name='geometry_controller',
+                              message=message, hardware_id='controller')
+        st.values = [KeyValue(key='layer', value=str(layer))]
+        d.status = [st]
+        self._diag_pub.publish(d)
 
     def _report(self, step: ControlStep) -> None:
         d = DiagnosticArray()

@@ -32,6 +32,7 @@ __all__ = [
     'LayerPlanner',
     'LayerRecorder',
     'PreviousLayer',
+    'check_plan',
     'layer_direction',
     'layer_target',
     'scanner_position',
@@ -286,3 +287,41 @@ def scanner_position(s_torch, offset: float, direction: int):
     if direction not in (1, -1):
         raise ValueError(f'scanner_position: direction = {direction!r}; allowed: +1 or -1')
     return np.asarray(s_torch, dtype=float) - direction * float(offset)
+
+
+#: Longest layer path a plan may give, m.
+MAX_PATH_LENGTH = 10.0
+
+
+def check_plan(path_length, direction, s, target_height, previous_height,
+               target_width) -> Optional[str]:
+    """Why a layer plan cannot be used (a sentence), or None when it can.
+
+    SI units: a finite path length in (0, MAX_PATH_LENGTH] m, direction +1 or -1, the
+    grid ``s`` non-empty, finite, non-decreasing and within [0, L], the two height arrays
+    of the same length and finite, a finite target width >= 0 (0: the nominal one).
+    """
+    try:
+        length = float(path_length)
+        s = np.asarray(s, dtype=float).reshape(-1)
+        th = np.asarray(target_height, dtype=float).reshape(-1)
+        ph = np.asarray(previous_height, dtype=float).reshape(-1)
+        width = float(target_width)
+    except (TypeError, ValueError) as err:
+        return 'unreadable plan (%s)' % err
+    if not (math.isfinite(length) and 0.0 < length <= MAX_PATH_LENGTH):
+        return 'path_length %r m is outside (0, %g] m' % (length, MAX_PATH_LENGTH)
+    if int(direction) not in (1, -1):
+        return 'direction %r is not +1 or -1' % direction
+    if s.size == 0:
+        return 'the grid s is empty'
+    if th.shape != s.shape or ph.shape != s.shape:
+        return ('s, target_height and previous_height differ in length (%d, %d, %d)'
+                % (s.size, th.size, ph.size))
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(th)) and np.all(np.isfinite(ph))):
+        return 's, target_height or previous_height is not finite'
+    if np.any(np.diff(s) < 0) or s[0] < -1e-9 or s[-1] > length + 1e-9:
+        return 'the grid s is not sorted within [0, path_length]'
+    if not (math.isfinite(width) and width >= 0.0):
+        return 'target_width %r m is not finite and >= 0' % width
+    return None
