@@ -15,6 +15,7 @@ import os
 import threading
 import time
 import uuid
+from typing import Optional
 
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -64,6 +65,48 @@ PARAMS = [
     Param('control_rate', 10.0, 'Hz, control periods per second (layer starts on a '
           'period boundary)', 1.0, 100.0),
 ]
+
+
+def check_goal(goal, ranges) -> Optional[str]:
+    """Why a build_part goal cannot be built (a sentence naming the field), or None.
+
+    Every given field (non-zero; ``dwell`` non-negative) must lie in the range of the
+    parameter it overrides (``ranges``: name -> (lo, hi)); program speeds must be finite
+    and within (0, 1] m/s, fractions within [0, 1].
+    """
+    for field in ('length', 'target_width', 'target_height', 'layer_height', 'dwell'):
+        v = float(getattr(goal, field))
+        if field == 'dwell' and v < 0.0 and math.isfinite(v):
+            continue  # negative: the parameter, as the action defines it
+        if field != 'dwell' and v == 0.0:
+            continue
+        lo, hi = ranges[field]
+        if not (math.isfinite(v) and lo <= v <= hi):
+            return '%s = %r is outside [%g, %g]' % (field, v, lo, hi)
+    lo, hi = ranges['n_layers']
+    if goal.n_layers > hi:
+        return 'n_layers = %d is above %d' % (goal.n_layers, hi)
+    if goal.strategy and goal.strategy not in STRATEGIES:
+        return 'unknown strategy %r' % goal.strategy
+    if goal.strategy == 'program':
+        n = len(goal.program_layer)
+        if n == 0 or not (len(goal.program_fraction) == len(goal.program_torch_speed)
+                          == len(goal.program_wire_feed_rate) == n):
+            return 'a program needs equal-length program_* arrays'
+        speeds = np.concatenate([np.asarray(goal.program_torch_speed, dtype=float),
+                                 np.asarray(goal.program_wire_feed_rate, dtype=float)])
+        if not np.all(np.isfinite(speeds)) or np.any(speeds <= 0.0) or np.any(speeds > 1.0):
+            return 'program speeds must be finite and within (0, 1] m/s'
+        f = np.asarray(goal.program_fraction, dtype=float)
+        if not np.all(np.isfinite(f)) or np.any(f < 0.0) or np.any(f > 1.0):
+            return 'program fractions must be within [0, 1]'
+    return None
+
+
+#: The parameter ranges a goal's fields are checked against.
+GOAL_RANGES = {p.name: (p.low, p.high) for p in PARAMS
+               if p.name in ('length', 'target_width', 'target_height', 'layer_height',
+                             'dwell', 'n_layers')}
 
 
 class BuildSequencer(Node):
@@ -203,16 +246,10 @@ class BuildSequencer(Node):
         if self._busy:
             self.get_logger().warn('build_part refused: a build is running')
             return GoalResponse.REJECT
-        if goal.strategy and goal.strategy not in STRATEGIES:
-            self.get_logger().warn('build_part refused: unknown strategy %r' % goal.strategy)
+        why = check_goal(goal, GOAL_RANGES)
+        if why is not None:
+            self.get_logger().warn('build_part refused: %s' % why)
             return GoalResponse.REJECT
-        if goal.strategy == 'program':
-            n = len(goal.program_layer)
-            if n == 0 or not (len(goal.program_fraction) == len(goal.program_torch_speed)
-                              == len(goal.program_wire_feed_rate) == n):
-                self.get_logger().warn('build_part refused: a program needs equal-length '
-                                       'program_* arrays')
-                return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
     # --- the build ----------------------------------------------------------------------
@@ -250,7 +287,8 @@ class BuildSequencer(Node):
         planner = LayerPlanner(length=length, width=width,
                                total_height=g.target_height or p['target_height'],
                                layer_height=g.layer_height or p['layer_height'])
-        n_layers = min(planner.n_layers, g.n_layers or p['n_layers'] or planner.n_layers)
+        # n_layers 0 in the goal: until target_height, as the action defines it
+        n_layers = min(planner.n_layers, g.n_layers or planner.n_layers)
         dwell = g.dwell if g.dwell >= 0.0 else p['dwell']
         build_id = g.build_id or 'build-' + uuid.uuid4().hex[:8]
         grid = np.arange(0.0, length + 0.5 * p['grid_step'], p['grid_step'])
