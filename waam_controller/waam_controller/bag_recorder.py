@@ -13,6 +13,7 @@ are published before the middleware connects them to the recorder and are not in
 """
 import importlib
 import os
+import re
 import struct
 import time
 
@@ -61,6 +62,23 @@ def message_class(type_name: str):
     """'pkg/msg/Name' -> the generated Python class."""
     pkg, kind, name = type_name.split('/')
     return getattr(importlib.import_module('%s.%s' % (pkg, kind)), name)
+
+
+def build_bag_path(root: str, build_id: str) -> str:
+    """A new bag folder for `build_id` inside `root`, whatever the id holds.
+
+    The id is untrusted (it comes in a message): characters other than letters, digits,
+    '.', '_' and '-' become '_', leading dots are dropped, it is cut to 100 characters, and
+    an existing folder gets a '-2', '-3', ... suffix, so nothing is written outside `root`
+    and no earlier bag is touched.
+    """
+    name = re.sub(r'[^A-Za-z0-9._-]', '_', str(build_id)).lstrip('.')[:100] or 'build'
+    path = os.path.join(root, name)
+    n = 2
+    while os.path.exists(path):
+        path = os.path.join(root, '%s-%d' % (name, n))
+        n += 1
+    return path
 
 
 class BagRecorder(Node):
@@ -124,7 +142,12 @@ class BagRecorder(Node):
             self.writer = None
         else:
             self._close()
-        self._open(os.path.join(self.p['bag_path'], msg.build_id))
+        path = build_bag_path(self.p['bag_path'], msg.build_id)
+        try:
+            self._open(path)
+        except ParameterError as err:
+            self.get_logger().error('build %r not recorded: %s' % (msg.build_id, err))
+            return
         self.get_logger().info('recording build %s into %s' % (msg.build_id, self.bags[-1]))
 
     def _drain_all(self) -> None:

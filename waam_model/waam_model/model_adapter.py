@@ -11,6 +11,7 @@ to `version_dir` and announced on `model_update` (latched); the prediction node 
 it between layers. Runs in its own process, so fine-tuning never delays the control tick.
 """
 import datetime
+import math
 import os
 
 from rclpy.node import Node
@@ -23,6 +24,7 @@ from waam_interfaces.srv import FineTune
 
 from waam_model.conversions import record_to_sequence
 from waam_model.core.context import derive_context
+from waam_model.core.dataset import check_physical
 from waam_model.core.finetune import finetune, SCOPES
 from waam_model.core.io import load_model, ModelFileError, save_model
 from waam_model.defaults import DEFAULT_RNN, resolve
@@ -96,8 +98,14 @@ class ModelAdapter(Node):
             every = [record_to_sequence(self.records[k]) for k in sorted(self.records)]
             derive_context(every)
             seqs = [q for q in every if q.layer in layers]
-            res = finetune(self.model, seqs,
-                           lam=request.regularisation or self.p['regularisation'],
+            for q in seqs:
+                why = check_physical(q)
+                if why is not None:
+                    raise ValueError('layer record refused: ' + why)
+            lam = request.regularisation or self.p['regularisation']
+            if not (math.isfinite(lam) and 0.0 <= lam <= 1e6):
+                raise ValueError('regularisation %r is outside [0, 1e6]' % lam)
+            res = finetune(self.model, seqs, lam=lam,
                            epochs=request.epochs or self.p['epochs'],
                            lr=self.p['learning_rate'], holdout_frac=self.p['holdout_fraction'],
                            seed=self.p['seed'], max_seconds=self.p['max_seconds'],

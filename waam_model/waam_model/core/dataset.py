@@ -376,6 +376,29 @@ def _check_row(where: str, vals: list) -> None:
         raise ValueError(f'{where}: w={w!r} m is outside (0, {WIDTH_MAX}] m (widths in m)')
 
 
+def check_physical(q: Sequence) -> Optional[str]:
+    """Why a sequence's values are physically impossible (a sentence), or None.
+
+    The ranges of the CSV format: speeds in (0, SPEED_MAX] m/s, |dh| <= DH_LIMIT, w in
+    (0, WIDTH_MAX] m (NaN: missing), s finite.
+    """
+    if not np.all(np.isfinite(q.s)):
+        return f'layer {q.layer}: s is not finite'
+    for j, name in enumerate(('v_T', 'v_W')):
+        bad = ~((q.u[:, j] > 0.0) & (q.u[:, j] <= SPEED_MAX))
+        if np.any(bad):
+            return (f'layer {q.layer}: {name}={q.u[bad, j][0]!r} m/s is outside '
+                    f'(0, {SPEED_MAX}] m/s')
+    dh, w = q.y[:, 0], q.y[:, 1]
+    bad = np.isfinite(dh) & (np.abs(dh) > DH_LIMIT) | np.isinf(dh)
+    if np.any(bad):
+        return f'layer {q.layer}: dh={dh[bad][0]!r} m is outside +-{DH_LIMIT} m'
+    bad = np.isfinite(w) & ~((w > 0.0) & (w <= WIDTH_MAX)) | np.isinf(w)
+    if np.any(bad):
+        return f'layer {q.layer}: w={w[bad][0]!r} m is outside (0, {WIDTH_MAX}] m'
+    return None
+
+
 def read_csv(path: PathLike) -> List[Sequence]:
     """Read the CSV time-series format (see the module docstring) into sequences.
 
