@@ -183,3 +183,28 @@ def test_tuned_parameter_folder_keeps_the_paper_table(models):
     sd = {name: r.summary for name, r in runs.items()}
     assert sd['tuned']['mean_width_sd'] < 0.7 * sd['paper']['mean_width_sd']
     assert sd['tuned']['mean_height_sd'] < sd['paper']['mean_height_sd']
+
+
+def test_height_only_model_of_lab_walls_moves_only_the_torch_within_limits():
+    """A model trained on walls with a constant wire feed and no width (as a lab's data
+    often are) runs the closed loop: v_W is held, v_T moves within bounds and rate limits."""
+    from waam_model.core import compute_normalisation, make_model, train
+    from waam_model.core.context import derive_context, PAPER_INPUTS
+    from waam_model.core.dataset import make_synthetic
+    seqs = make_synthetic(n_seq=8, n_steps=40, seed=2, n_builds=2)
+    for q in seqs:
+        q.u[:, 1] = 0.0677
+        q.y[:, 1] = np.nan
+    derive_context(seqs)
+    inputs = PAPER_INPUTS + ('prev_dh', 'direction')
+    model = make_model('rnn', 4, compute_normalisation(seqs, inputs), seed=0, inputs=inputs)
+    train(model, seqs, None, epochs=30, progress=False)
+    cfg = ControllerConfig()
+    res = simulate_build('rnn', cfg, model=model, n_layers=2, seed=0, dwell=5.0)
+    assert sum(v for k, v in res.reasons.items() if k != 'ok') == 0
+    u = np.concatenate([tr.u for tr in res.layers])
+    assert np.all(u[:, 1] == cfg.u_nominal[1])                      # v_W held
+    assert np.ptp(u[:, 0]) > 1e-4                                   # v_T moves
+    assert np.all(u >= np.array(cfg.u_min) - 1e-12) and np.all(u <= np.array(cfg.u_max) + 1e-12)
+    for tr in res.layers:
+        assert np.all(np.abs(np.diff(tr.u, axis=0)) <= np.array(cfg.du_max) + 1e-12)

@@ -137,6 +137,9 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         tracker = ContextTracker(model.inputs)
         if tracker.empty:
             tracker = None
+    mask = None
+    if needs_model and not all(model.outputs_active):
+        mask = tuple(model.outputs_active)   # an output the model does not predict: dropped
     fb_cfg = feedback if feedback is not None else FeedbackConfig()
     fb = LayerFeedback(fb_cfg, length) if needs_model and fb_cfg.active else None
     ff_log: List[dict] = []
@@ -240,7 +243,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         start = 0.0 if direction > 0 else length
         out = strat.step(TickContext(u_prev=u_prev, y_target=y_target,
                                      prediction=prediction, now=k * period,
-                                     path_fraction=abs(s_t - start) / length))
+                                     path_fraction=abs(s_t - start) / length,
+                                     predicted_outputs=mask))
         reasons[out.reason.value] = reasons.get(out.reason.value, 0) + 1
         if out.reason.value != 'ok':
             st['fallbacks'] += 1
@@ -305,7 +309,8 @@ def model_loop_response(strategy: str, config: Optional[ControllerConfig], model
     for k in range(int(n_periods)):
         pred = predictor.predict(u) if k == 0 else predictor.step(u)
         out = strat.step(TickContext(u_prev=u, y_target=y_target, prediction=pred,
-                                     now=k * cfg.period, path_fraction=k / n_periods))
+                                     now=k * cfg.period, path_fraction=k / n_periods,
+                                     predicted_outputs=tuple(model.outputs_active)))
         u = np.array(out.u, dtype=float)
         us.append(u)
         ys.append(np.asarray(out.predicted_y, dtype=float))
