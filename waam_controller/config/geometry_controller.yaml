@@ -19,4 +19,9 @@ geometry_controller:
     max_layer_height_target: 0.004  # m, cap on dh* per step
     prediction_timeout: 0.05  # s (wall), wait for the prediction of a period
     first_prediction_timeout: 1.0  # s (wall), period 0 of a layer, while a model is announced
+    observer_gain: [0.0, 0.0]  # in-layer measurement feedback on [dh, w]: weight of each new bead_geometry in the model-error estimate (0: off, the paper's controller)
+    feedforward_gain: 0.0  # rnn_adaptive: learning gain of the path correction profile per direction (0: off)
+    feedforward_resolution: 0.002  # m, bin width of that profile
+    feedforward_zone: 0.0  # m, learn the profile only this close to a wall end (0: the whole path)
+    max_correction: [0.0015, 0.002]  # m, bound on each correction [dh, w]
     qp_max_iterations: 4000  # OSQP iteration cap per solve (a cap of 1 makes every solve end unsolved: fault injection)

@@ -73,6 +73,8 @@ PARAMS = [
     Param('feedforward_gain', 0.0, 'rnn_adaptive: learning gain of the correction profile '
           'along the path, per direction, from layer to layer (0: off)', 0.0, 1.0),
     Param('feedforward_resolution', 0.002, 'm, bin width of that profile along s', 1e-4, 0.1),
+    Param('feedforward_zone', 0.0, 'm, learn the profile only this close to a wall end '
+          '(0: the whole path)', 0.0, 1.0),
     Param('max_correction', [0.0015, 0.002], 'm, bound on each correction [dh, w]', 1e-5, 0.02),
     Param('qp_max_iterations', 4000, 'OSQP iteration cap per solve (a cap of 1 makes every '
           'solve end unsolved: fault injection)', 1, 100000),

@@ -49,7 +49,7 @@ __all__ = ['FEEDBACK_PARAMS', 'FeedbackConfig', 'InLayerObserver', 'PathFeedforw
 FEEDBACK_PARAMS = {
     'observer_gain': 'observer_gain', 'max_correction': 'max_correction',
     'feedforward_gain': 'feedforward_gain', 'feedforward_resolution': 'feedforward_resolution',
-    'scanner_offset': 'scanner_offset',
+    'scanner_offset': 'scanner_offset', 'feedforward_zone': 'feedforward_zone',
 }
 
 
@@ -66,6 +66,9 @@ class FeedbackConfig:
         feedforward_resolution: bin width of the feed-forward profile along s, m, > 0.
         scanner_offset: distance the measurement trails the torch, m, >= 0 (in-process
             builds sample the plant there; the graph takes the measured s).
+        feedforward_zone: the profile is learned only within this distance of either wall
+            end, m (0: along the whole path); the arc start and end repeat from layer to
+            layer, the rest of the path less so.
     """
 
     observer_gain: Tuple[float, float] = (0.0, 0.0)
@@ -73,6 +76,7 @@ class FeedbackConfig:
     feedforward_gain: float = 0.0
     feedforward_resolution: float = 0.002
     scanner_offset: float = 0.015
+    feedforward_zone: float = 0.0
 
     def __post_init__(self):
         self.observer_gain = tuple(float(v) for v in np.asarray(
@@ -109,9 +113,10 @@ class FeedbackConfig:
         r = self.feedforward_resolution
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0.0):
             fail('feedforward_resolution', r, '> 0 (m)')
-        o = self.scanner_offset
-        if not (isinstance(o, (int, float)) and math.isfinite(o) and o >= 0.0):
-            fail('scanner_offset', o, '>= 0 (m)')
+        for name in ('scanner_offset', 'feedforward_zone'):
+            o = getattr(self, name)
+            if not (isinstance(o, (int, float)) and math.isfinite(o) and o >= 0.0):
+                fail(name, o, '>= 0 (m)')
         return self
 
 
@@ -188,7 +193,8 @@ class InLayerObserver:
 class PathFeedforward:
     """Correction profile d_ff(s) per print direction, learned layer to layer (m)."""
 
-    def __init__(self, length: float, resolution: float, gain: float, max_correction):
+    def __init__(self, length: float, resolution: float, gain: float, max_correction,
+                 zone: float = 0.0):
         if not (math.isfinite(length) and length > 0.0):
             raise ValueError(f'PathFeedforward.length = {length!r} is invalid; allowed: > 0 (m)')
         n = max(2, int(math.ceil(length / resolution)) + 1)
@@ -196,6 +202,8 @@ class PathFeedforward:
         self.gain = float(gain)
         self.bound = np.asarray(max_correction, dtype=float)
         self.profile = {1: np.zeros((n, 2)), -1: np.zeros((n, 2))}
+        end = np.minimum(self.grid, float(length) - self.grid)
+        self.learned = end <= zone if zone > 0.0 else np.ones(n, dtype=bool)
         self.layers = {1: 0, -1: 0}
 
     def at(self, direction: int, s: float) -> np.ndarray:
@@ -234,6 +242,7 @@ class PathFeedforward:
         corrected prediction, m); returns the new profile of that direction."""
         r = 1 if direction >= 0 else -1
         mean, have = self.residual_profile(s, error)
+        have = have & self.learned
         p = self.profile[r]
         p[have] += self.gain * mean[have]
         np.clip(p, -self.bound, self.bound, out=p)
@@ -255,7 +264,8 @@ class LayerFeedback:
         self.length = float(length)
         self.observer = InLayerObserver(config.observer_gain, config.max_correction)
         self.feedforward = PathFeedforward(length, config.feedforward_resolution,
-                                           config.feedforward_gain, config.max_correction)
+                                           config.feedforward_gain, config.max_correction,
+                                           config.feedforward_zone)
         self.learn = False
         self.direction = 1
         self._rec = []       # (s, y_model, correction) per period
