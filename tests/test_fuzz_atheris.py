@@ -1,5 +1,8 @@
 """Runs the atheris fuzz targets (tests/fuzz/fuzz_targets.py) with a fixed seed and a fixed
-number of inputs; an invariant violation is a libFuzzer crash and fails the test."""
+number of inputs; an invariant violation is a libFuzzer crash and fails the test.
+
+The suite's budget is 30 000 profile inputs and 5 000 controller sequences (about a minute
+on 2 cores); WAAM_FUZZ_LONG=1 runs the long budget (100 000 and 15 000, about 3 minutes)."""
 import os
 import re
 import subprocess
@@ -12,7 +15,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 TARGETS = os.path.join(HERE, 'fuzz', 'fuzz_targets.py')
 
 
-@pytest.mark.parametrize('target,runs', [('profile', 100000), ('controller', 15000)])
+LONG = os.environ.get('WAAM_FUZZ_LONG', '') not in ('', '0')
+BUDGET = [('profile', 100000), ('controller', 15000)] if LONG else \
+    [('profile', 30000), ('controller', 5000)]
+
+
+@pytest.mark.parametrize('target,runs', BUDGET)
 def test_atheris_target(target, runs, tmp_path, capsys):
     proc = subprocess.run([sys.executable, TARGETS, target, '-runs=%d' % runs, '-seed=1',
                            '-max_len=4096', '-artifact_prefix=%s/' % tmp_path],
