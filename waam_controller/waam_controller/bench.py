@@ -77,7 +77,8 @@ an unknown section name.
    sampled during it; whether torch is mapped into each process (``/proc/<pid>/maps``
    holds libtorch) and whether importing each node module in a fresh interpreter pulls in
    torch (``sys.modules``; not with ``--quick``). Target for cell_sim (it hosts the
-   simulated hardware nodes), profile_processor (scanner) and build_sequencer: peak RSS
+   simulated hardware nodes), profile_processor (scanner), build_sequencer and
+   geometry_controller (the log-log fallback and the QP need no torch): peak RSS
    < 120 MB (10^6 bytes) and no torch.
 
 The model: the shipped size-16 RNN (``waam_model.defaults.resolve('', 'rnn16.pt')``). When it
@@ -172,7 +173,7 @@ GRAPH_RTF_TARGET = 20.0
 FINETUNE_TARGET = 2.0
 FINETUNE_BUDGET = 45.0
 RSS_TARGET = 120e6
-LIGHT_NODES = ('cell_sim', 'profile_processor', 'build_sequencer')
+LIGHT_NODES = ('cell_sim', 'profile_processor', 'build_sequencer', 'geometry_controller')
 NODE_MODULES = {
     'cell_sim': 'waam_sim_hw.cell_sim',
     'profile_processor': 'waam_scanner.profile_processor',

@@ -9,7 +9,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
-from waam_model.core import (compute_normalisation, finetune, holdout_masks,  # noqa: E402
+from waam_model.core.finetune import finetune  # noqa: E402
+from waam_model.core import (compute_normalisation, holdout_masks,  # noqa: E402
                              make_model, make_synthetic, regularisation_distance, Sequence,
                              train)
 

@@ -8,6 +8,8 @@ import importlib
 
 # Imported on first use (PEP 562), so that a node needing only the log-log model or the
 # dataset helpers never imports torch (the controller's memory stays that of numpy).
+# The fine-tuning function is `waam_model.core.finetune.finetune`: importing a submodule
+# binds its name on the package, so a function of the same name cannot live here lazily.
 _WHERE = {
     'Batch': 'training',
     'CSV_COLUMNS': 'dataset',
@@ -24,7 +26,6 @@ _WHERE = {
     'compute_normalisation': 'dataset',
     'constant_input_response': 'analysis',
     'evaluate': 'training',
-    'finetune': 'finetune',
     'fingerprint': 'dataset',
     'fit_sequences': 'loglog',
     'holdout_masks': 'finetune',
@@ -68,7 +69,7 @@ def __getattr__(name):
 
 __all__ = [
     'agreement', 'Batch', 'compute_normalisation', 'constant_input_response', 'CSV_COLUMNS',
-    'Dataset', 'evaluate', 'finetune', 'FineTuneResult', 'fingerprint', 'fit_sequences',
+    'Dataset', 'evaluate', 'FineTuneResult', 'fingerprint', 'fit_sequences',
     'holdout_masks', 'identity_normalisation', 'load_dataset', 'load_model', 'LogLogModel',
     'make_model', 'make_synthetic', 'masked_mse', 'model_paths', 'ModelFileError',
     'OnlinePredictor', 'pad_batch', 'predict_sequences', 'ProcessModel', 'random_inputs',
