@@ -72,6 +72,11 @@ def test_rnn_adaptive_fine_tunes_a_copy_between_layers(models):
                          finetune_options={'epochs': 20})
     assert [x['layer'] for x in res.finetune] == [0, 1]
     assert all(np.isfinite(x['err_old']) for x in res.finetune)
+    # every accepted update but the last is judged on the layer after it
+    for x in res.finetune:
+        if x['accepted'] and x['layer'] < 1:
+            assert np.isfinite(x['next_layer_mse_old']) and np.isfinite(x['next_layer_mse_new'])
+            assert x['next_layer_improved'] == (x['next_layer_mse_new'] < x['next_layer_mse_old'])
     for p, q in zip(before, model.parameters()):
         assert np.array_equal(p.numpy(), q.detach().numpy())
     _check_commands(res)

@@ -22,6 +22,8 @@ quantisation and the timing of the real node graph.
 import argparse
 import itertools
 import json
+import math
+import os
 import sys
 import time
 
@@ -69,6 +71,23 @@ def sweep_points(sets, sweeps, allowed) -> list:
     return points
 
 
+def check_args(args) -> str:
+    """Why the arguments cannot work (checked before any build), or ''."""
+    if not 1 <= args.layers <= 1000:
+        return '--layers %d is outside [1, 1000]' % args.layers
+    if not (math.isfinite(args.dwell) and 0.0 <= args.dwell <= 3600.0):
+        return '--dwell %r s is outside [0, 3600]' % args.dwell
+    if args.threads < 1:
+        return '--threads must be >= 1'
+    if args.json:
+        folder = os.path.dirname(os.path.abspath(args.json))
+        if os.path.isdir(args.json) or not os.path.isdir(folder) or \
+                not os.access(folder, os.W_OK):
+            return '--json %s cannot be written (no such folder, not writable, or a folder)' \
+                % args.json
+    return ''
+
+
 def cmd_offline(args) -> int:
     import torch
     from waam_controller.core.closed_loop import model_loop_response, simulate_build
@@ -81,6 +100,10 @@ def cmd_offline(args) -> int:
     from waam_model.defaults import DEFAULT_LOGLOG, DEFAULT_RNN, resolve
 
     torch.set_num_threads(args.threads)
+    bad_arg = check_args(args)
+    if bad_arg:
+        print('waam offline: %s' % bad_arg, file=sys.stderr)
+        return 2
     strategies = [s.strip() for s in args.strategies.split(',') if s.strip()]
     allowed_strategies = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
     bad = [s for s in strategies if s not in allowed_strategies]
@@ -126,11 +149,18 @@ def cmd_offline(args) -> int:
             loop = (model_loop_response(strategy, cfg, model)
                     if strategy.startswith('rnn') else None)
             accepted = sum(1 for x in res.finetune if x['accepted'])
+            judged = [x['next_layer_improved'] for x in res.finetune
+                      if 'next_layer_improved' in x]
+            helped = sum(judged) / len(judged) if judged else None
+            wall_height = float(sum(st.mean_layer_height for st in res.stats))
             fallbacks = sum(v for k, v in res.reasons.items() if k != 'ok')
             results.append({'parameters': point, 'strategy': strategy,
                             'summary': m, 'fallbacks': fallbacks,
+                            'wall_height': wall_height,
                             'finetune_accepted': accepted,
-                            'finetune_runs': len(res.finetune), 'wall_s': wall,
+                            'finetune_runs': len(res.finetune),
+                            'finetune_next_layer_improved_share': helped,
+                            'finetune': res.finetune, 'wall_s': wall,
                             'model_loop': None if loop is None else {
                                 'settling_time_s': loop.settling_time,
                                 'torch_speed_swing': loop.swing,
@@ -139,8 +169,11 @@ def cmd_offline(args) -> int:
                          '%.3f' % (MM * m['mean_height_sd']),
                          '%.3f' % (MM * m['mean_width_sd']),
                          '%.3f' % (MM * m['mean_height_sd_ex']),
-                         '%.3f' % (MM * m['mean_width_sd_ex']), str(fallbacks),
+                         '%.3f' % (MM * m['mean_width_sd_ex']),
+                         '%.2f' % (MM * m['mean_width']), '%.1f' % (MM * wall_height),
+                         str(fallbacks),
                          '%d/%d' % (accepted, len(res.finetune)) if res.finetune else '-',
+                         '-' if helped is None else '%.0f %%' % (100 * helped),
                          '-' if loop is None else '%.1f' % loop.settling_time,
                          '-' if loop is None else '%.2f' % (MM * loop.swing),
                          '%.1f' % wall])
@@ -148,8 +181,11 @@ def cmd_offline(args) -> int:
                 print('  %s %s done in %.1f s' % (label, strategy, wall), file=sys.stderr)
     print('layer-averaged SD over %d layers, seed %d, in process [mm]' % (args.layers, args.seed))
     print(format_table(['parameters', 'strategy', 'height', 'width', 'height EX', 'width EX',
-                        'fallbacks', 'fine-tuned', 'loop settle s', 'loop v_T swing',
-                        'wall s'], rows))
+                        'mean w', 'wall', 'fallbacks', 'fine-tuned', 'update helped',
+                        'loop settle s', 'loop v_T swing', 'wall s'], rows))
+    print('mean w: mean bead width over the layers; wall: the layers\' mean dh summed; '
+          'update helped: share of accepted fine-tunings that predicted the next layer '
+          'better than the model they replaced (normalised MSE, both run free on its inputs)')
     if any(r['model_loop'] for r in results):
         print('loop: the controller against its own model alone, constant target [dh*, w*], '
               'from u*: when v_T stays within 0.1 mm/s of its final value, and its '

@@ -169,6 +169,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                                  np.array([r[2] for r in rows]),
                                  np.array([r[3] for r in rows]), st['fallbacks'], ctx))
         heights.append(plant.height_map()[1].copy())
+        if 'judge' in st:
+            judge(traces[-1])
         if fb is not None:
             # the scanner's view of the tail it had not reached while the arc was on
             last = st.get('s_measured')
@@ -193,8 +195,24 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                          'err_old': float(res.err_old), 'err_new': float(res.err_new),
                          'seconds': float(res.seconds), 'reason': res.reason})
         if res.accepted:
+            st['judge'] = (current_model, res.model_new, tune_log[-1])
             current_model = res.model_new
             predictor = _model_predictor(current_model)
+
+    def judge(trace: LayerTrace):
+        """Did the last accepted update predict this (the next) layer better than the
+        model it replaced? Both run free over the layer's inputs and context."""
+        old, new, entry = st.pop('judge')
+        from waam_model.core.dataset import Sequence
+        from waam_model.core.training import evaluate
+        seq = Sequence('closed-loop', trace.layer, trace.direction, trace.s, trace.u, trace.y,
+                       trace.context)
+        e_old, e_new = evaluate(old, [seq]), evaluate(new, [seq])
+        entry.update({'next_layer_mse_old': e_old['mse_norm'],
+                      'next_layer_mse_new': e_new['mse_norm'],
+                      'next_layer_mae_dh_old': e_old['mae_dh'],
+                      'next_layer_mae_dh_new': e_new['mae_dh'],
+                      'next_layer_improved': bool(e_new['mse_norm'] < e_old['mse_norm'])})
 
     def input_fn(layer, k, s_now):
         if k == 0:
