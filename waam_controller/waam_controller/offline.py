@@ -152,6 +152,9 @@ def cmd_offline(args) -> int:
             judged = [x['next_layer_improved'] for x in res.finetune
                       if 'next_layer_improved' in x]
             helped = sum(judged) / len(judged) if judged else None
+            ff = [f for f in res.feedforward if 'previous' in f]
+            ff_helped = (sum(f['used'][0] < f['previous'][0] for f in ff) / len(ff)
+                         if ff else None)
             wall_height = float(sum(st.mean_layer_height for st in res.stats))
             fallbacks = sum(v for k, v in res.reasons.items() if k != 'ok')
             results.append({'parameters': point, 'strategy': strategy,
@@ -160,6 +163,7 @@ def cmd_offline(args) -> int:
                             'finetune_accepted': accepted,
                             'finetune_runs': len(res.finetune),
                             'finetune_next_layer_improved_share': helped,
+                            'feedforward_next_layer_improved_share': ff_helped,
                             'finetune': res.finetune, 'wall_s': wall,
                             'model_loop': None if loop is None else {
                                 'settling_time_s': loop.settling_time,
