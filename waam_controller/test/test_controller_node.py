@@ -233,3 +233,32 @@ def test_observer_takes_the_scanner_measurement_into_the_qp(ros):
     assert rig.steps[-1].predicted[0] < 0.0018
     assert rig.cmds[-1].torch_speed < rig.cmds[5].torch_speed
     _check_invariants(rig.cmds)
+
+
+@pytest.mark.parametrize('node_cls', ['geometry_controller', 'wire_feed_driver'])
+def test_parameters_are_read_only_at_runtime_and_describe_their_ranges(ros, node_cls):
+    """`ros2 param set` must not answer "successful" for a value the node never applies:
+    every parameter is read at start-up, so every one is read-only afterwards."""
+    from rclpy.parameter import Parameter
+    if node_cls == 'geometry_controller':
+        node = ros.make(GeometryController, {'use_sim_time': False})
+        tries = [Parameter('strategy', value='bogus'), Parameter('weights', value=[1.0]),
+                 Parameter('regularisation', value=[-1.0, 0.1]),
+                 Parameter('input_min', value=[0.02, 0.2]), Parameter('step_size', value=0.5)]
+        array = 'weights'
+    else:
+        from waam_sim_hw.wire_feed_driver import WireFeedDriver
+        node = ros.make(WireFeedDriver, {'use_sim_time': False})
+        tries = [Parameter('max_rate', value=0.05), Parameter('min_rate', value=0.5)]
+        array = None
+    before = {p.name: node.get_parameter(p.name).value for p in tries}
+    for p in tries:
+        res = node.set_parameters([p])[0]
+        assert not res.successful and 'read-only' in res.reason
+        assert node.get_parameter(p.name).value == before[p.name]
+    for name in before:
+        desc = node.describe_parameter(name)
+        assert desc.read_only and desc.description
+    if array:
+        assert 'each element: [0.0, 1000000.0]' in node.describe_parameter(array) \
+            .additional_constraints

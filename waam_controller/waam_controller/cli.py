@@ -17,6 +17,7 @@ import json
 import math
 import os
 import random
+import signal
 import sys
 import time
 
@@ -516,13 +517,24 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
     args = make_parser().parse_args(argv)
+    # SIGTERM and SIGHUP end a job as Ctrl-C does: the graph it started is stopped (its
+    # nodes also get SIGTERM from the kernel if this process dies without cleaning up).
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _interrupt)
     try:
         return args.func(args)
     except RuntimeError as err:
         print('waam %s: %s' % (args.job, err), file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print('waam %s: interrupted' % args.job, file=sys.stderr)
+        return 130
 
 
 if __name__ == '__main__':

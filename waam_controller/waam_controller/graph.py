@@ -5,6 +5,7 @@ Each node runs its installed console script (`lib/<package>/<executable>`) with 
 parameters installed in `share/<package>/config/`, the same files the launch file uses.
 """
 from dataclasses import dataclass, field
+import functools
 import os
 import signal
 import subprocess
@@ -89,6 +90,19 @@ def command(spec: NodeSpec, override_dir: Optional[str] = None,
     return cmd + list(spec.extra)
 
 
+def _die_with_parent(parent: int) -> None:
+    """In the child before exec: SIGTERM it when the process that started it dies, however
+    it dies (SIGKILL included), so no node outlives the `waam` job that started it."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:   # the parent died before the line above
+        os._exit(1)
+
+
 class Graph:
     """Starts the node processes, waits until each says 'ready', stops them on request."""
 
@@ -118,7 +132,8 @@ class Graph:
         log = open(self.log_path(spec.name), mode)
         self.procs[spec.name] = subprocess.Popen(
             command(spec, self.override_dir, files),
-            stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
+            stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True,
+            preexec_fn=functools.partial(_die_with_parent, os.getpid()))
         log.close()
 
     def kill(self, name: str, sig=signal.SIGKILL) -> int:

@@ -31,7 +31,6 @@ class Param:
     low: Optional[float] = None
     high: Optional[float] = None
     choices: Optional[Sequence[str]] = None
-    read_only: bool = False
 
     def allowed(self) -> str:
         if self.choices is not None:
@@ -62,7 +61,10 @@ def _type_name(value):
 
 
 def _descriptor(p: Param) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=p.description, read_only=p.read_only)
+    # Every parameter is read at start-up; none is re-applied while the node runs, so each
+    # is read-only: `ros2 param set` is refused instead of answering "successful" for a
+    # value the node never uses. Restart the node with the new value (YAML or -p).
+    d = ParameterDescriptor(description=p.description, read_only=True)
     if p.low is not None and p.high is not None and not isinstance(p.default, bool):
         if isinstance(p.default, int):
             d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=0)]
@@ -71,6 +73,8 @@ def _descriptor(p: Param) -> ParameterDescriptor:
                 from_value=float(p.low), to_value=float(p.high), step=0.0)]
     if p.choices is not None:
         d.additional_constraints = 'one of: ' + ', '.join(p.choices)
+    elif isinstance(p.default, (list, tuple)) and (p.low is not None or p.high is not None):
+        d.additional_constraints = 'each element: ' + p.allowed().split(' in ', 1)[-1]
     return d
 
 
