@@ -43,7 +43,10 @@ def _run_dir(args, kind: str) -> str:
     else:
         stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
         path = os.path.join('runs', '%s-%s' % (kind, stamp))
-    os.makedirs(path, exist_ok=True)
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as err:
+        raise RuntimeError('cannot create the run folder %s (%s)' % (path, err)) from None
     return path
 
 
@@ -517,12 +520,62 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def check_args(args) -> str:
+    """Why the arguments of a job cannot work, checked before anything starts, or ''.
+
+    Only the arguments the job has are checked (`waam offline` and the model jobs check
+    their own).
+    """
+    def finite(name, lo, hi):
+        v = getattr(args, name, None)
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)
+                                  and lo <= v <= hi):
+            return '--%s %r is outside [%g, %g]' % (name.replace('_', '-'), v, lo, hi)
+        return ''
+    for name, lo, hi in (('layers', 1, 10000), ('levels', 1, 1000), ('dwell', 0.0, 3600.0),
+                         ('timeout', 1.0, 7 * 86400.0), ('startup_timeout', 1.0, 3600.0),
+                         ('rate', 1e-3, 1e3), ('real_time_factor', 0.0, 1e6),
+                         ('show', 0.0, 86400.0)):
+        if getattr(args, 'job', '') == 'offline':
+            break
+        why = finite(name, lo, hi)
+        if why:
+            return why
+    out = getattr(args, 'out', None)
+    if isinstance(out, str) and out and os.path.exists(out) and not os.path.isdir(out):
+        return '--out %s is a file, not a folder' % out
+    for name in ('json',):
+        path = getattr(args, name, None)
+        if path and getattr(args, 'job', '') not in ('train', 'ablation', 'offline'):
+            folder = os.path.dirname(os.path.abspath(path)) or '.'
+            if os.path.isdir(path) or not os.path.isdir(folder) or \
+                    not os.access(folder, os.W_OK):
+                return '--json %s cannot be written (no such folder, not writable, or a ' \
+                    'folder)' % path
+    params_dir = getattr(args, 'params_dir', None)
+    if params_dir and not os.path.isdir(params_dir):
+        return '--params-dir %s is not a folder' % params_dir
+    model = getattr(args, 'model', None)
+    if model and getattr(args, 'job', '') not in ('offline', 'evaluate'):
+        from waam_model.core.io import model_paths
+        from waam_model.defaults import resolve
+        pt, js = model_paths(resolve(model, model))
+        if not (pt.is_file() and js.is_file()):
+            return '--model %s: no model there (%s and %s are needed)' % (model, pt.name,
+                                                                          js.name)
+    return ''
+
+
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
 def main(argv=None) -> int:
     args = make_parser().parse_args(argv)
+    why = check_args(args)
+    if why:
+        print('waam %s: %s' % (args.job, why), file=sys.stderr)
+        return 2
     # SIGTERM and SIGHUP end a job as Ctrl-C does: the graph it started is stopped (its
     # nodes also get SIGTERM from the kernel if this process dies without cleaning up).
     for sig in (signal.SIGTERM, signal.SIGHUP):

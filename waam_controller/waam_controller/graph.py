@@ -123,6 +123,13 @@ class Graph:
 
     def start(self) -> None:
         for spec in self.specs:
+            # a rerun into the same folder keeps the earlier run's log as <name>.log.N
+            path = self.log_path(spec.name)
+            if os.path.exists(path):
+                n = 1
+                while os.path.exists('%s.%d' % (path, n)):
+                    n += 1
+                os.replace(path, '%s.%d' % (path, n))
             self._spawn(spec, 'w')
 
     def _spawn(self, spec: NodeSpec, mode: str) -> None:
