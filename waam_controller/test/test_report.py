@@ -332,6 +332,10 @@ def test_report_is_deterministic_and_reproducible(tmp_path, bags, models):
     assert ma['constant_input']['n_steps'] == 200 and ma['spectral_radius']['layer'] == 1
     assert pe['available'] and pe['build_id'] == 'b-rnn_adaptive'
     assert [r['model_version'] for r in pe['layers']] == [1, 2]
+    assert pe['adapted_layers'] == 1   # layer 1 was printed with the fine-tuned version 2
+    tuned = pe['layers'][1]
+    assert pe['adapted_better_share']['dh'] == float(
+        tuned['adapted_dh_mae'] < tuned['original_dh_mae'])
     from waam_model.core.fastpath import OnlinePredictor
     from waam_model.core.io import load_model
     predictor = OnlinePredictor.from_model(load_model(models)[0])

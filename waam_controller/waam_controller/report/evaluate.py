@@ -43,7 +43,10 @@ the messages, the Markdown and the figures count layers from 1 as the paper does
                         last_above_one_time}}            (model keys only when available)
     prediction_error  {available, reason, build_id, base_model, layers [{layer,
                         model_version, original_dh_mae, original_w_mae, adapted_dh_mae,
-                        adapted_w_mae}], mean {same four keys}}
+                        adapted_w_mae}], mean {same four keys},
+                        adapted_better_share {dh, w}: of the layers printed with a
+                        fine-tuned version, the share where it predicted better,
+                        adapted_layers: how many layers that is}
     walls             [{build_id, strategy, layer, mean_height, min_height, max_height,
                         peak_to_valley}]                 (h(s) after the last layer)
     warnings          [str]
@@ -322,6 +325,10 @@ def _model_analysis(build: BuildData, early: LayerData, model_path: Optional[str
                             if above.size else None}}
 
 
+def _share(x: float) -> str:
+    return 'n/a' if not math.isfinite(x) else '%.0f %%' % (100 * x)
+
+
 def _prediction_error(builds: Sequence[BuildData], base_model_path: Optional[str], series):
     build = next((b for b in builds if b.strategy == 'rnn_adaptive'), None)
     if build is None:
@@ -356,8 +363,17 @@ def _prediction_error(builds: Sequence[BuildData], base_model_path: Optional[str
         v = v[np.isfinite(v)]
         mean[k] = float(np.mean(v)) if v.size else math.nan
     series['prediction_error'] = rows
+    # the layers printed with a fine-tuned version: in how many did it predict better?
+    first = min((r['model_version'] for r in rows), default=0)
+    tuned = [r for r in rows if r['model_version'] > first]
+    share = {}
+    for name in ('dh', 'w'):
+        pairs = [(r['adapted_%s_mae' % name], r['original_%s_mae' % name]) for r in tuned]
+        pairs = [(a, o) for a, o in pairs if math.isfinite(a) and math.isfinite(o)]
+        share[name] = (sum(a < o for a, o in pairs) / len(pairs)) if pairs else math.nan
     return {'available': True, 'reason': '', 'build_id': build.build_id,
-            'base_model': str(base_model_path), 'layers': rows, 'mean': mean}
+            'base_model': str(base_model_path), 'layers': rows, 'mean': mean,
+            'adapted_better_share': share, 'adapted_layers': len(tuned)}
 
 
 def _walls(builds: Sequence[BuildData]) -> List[dict]:
@@ -729,6 +745,10 @@ def _markdown(report: dict, files: Dict[str, str]) -> str:
                       [[str(r['layer'] + 1), str(r['model_version'])]
                        + [_fmt(r[k]) for k in keys] for r in pe['layers']]
                       + [['mean', ''] + [_fmt(pe['mean'][k]) for k in keys]]), '',
+                  'Of the %d layers printed with a fine-tuned version, the adapted model '
+                  'predicted dh better than the original in %s and w in %s.'
+                  % (pe['adapted_layers'], _share(pe['adapted_better_share']['dh']),
+                     _share(pe['adapted_better_share']['w'])), '',
                   '![prediction error](%s)' % files['prediction_error']]
     lines += ['', '## Finished walls', '', format_table(
         ['build', 'strategy', 'after layer', 'mean h [mm]', 'min h [mm]', 'max h [mm]',
