@@ -345,3 +345,31 @@ def test_prediction_node_killed_mid_layer_and_restarted(graph_run):
     assert steps and all(s.fallback_reason in ('missing_prediction', 'model_unavailable',
                                                'stale_prediction') for s in steps)
     assert np.isfinite([m.torch_speed for m in by_layer[0]]).all()
+
+
+def test_controller_killed_mid_layer_turns_the_arc_off_and_aborts_the_goal(graph_run):
+    """SIGKILL of geometry_controller with the arc on: no command arrives any more, the
+    cell's watchdog turns the arc off and stops the torch within `command_watchdog`
+    periods (5, each waiting `lockstep_timeout` = 2 s for its command), and the sequencer
+    aborts the goal with the reason."""
+    g = graph_run
+    from waam_common import qos
+    from waam_interfaces.msg import ArcState, ControlStep
+    periods, arcs = [], []
+    g.node.create_subscription(ControlStep, 'control_step',
+                               lambda m: periods.append((m.layer, m.period)), qos.CONTROL)
+    g.node.create_subscription(ArcState, 'arc_state', arcs.append, qos.LATCHED)
+    result = g.send(build_id='kill-ctl', strategy='baseline', n_layers=2, dwell=5.0)
+    assert g.spin_until(lambda: (0, 20) in periods, 120.0)
+    assert arcs and arcs[-1].arc_on
+    g.graph.kill('geometry_controller')
+    t_kill = time.monotonic()
+    assert g.spin_until(lambda: arcs and not arcs[-1].arc_on, 30.0), 'the arc stayed on'
+    off_after = time.monotonic() - t_kill
+    assert off_after < 5 * 2.0 + 5.0, off_after
+    assert 'watchdog' in arcs[-1].reason
+    assert g.spin_until(result.done, 60.0), 'the goal got no result'
+    r = result.result()
+    assert r.status == 6, r.status          # GoalStatus.STATUS_ABORTED
+    assert not r.result.success and 'watchdog' in r.result.message
+    assert r.result.layers_done == 0

@@ -158,6 +158,13 @@ class BuildSequencer(Node):
     def _on_arc(self, msg):
         self.arc = msg
 
+    def _cut_short(self) -> bool:
+        """The cell turned the arc off before the path end, with a reason (a watchdog, a
+        fault), not at the end of the path."""
+        a = self.arc
+        return (a is not None and not a.arc_on and bool(a.reason)
+                and a.reason not in ('path end', 'arc off'))
+
     def _on_model(self, msg):
         self.active_model = msg
 
@@ -349,10 +356,15 @@ class BuildSequencer(Node):
             t_on = self.now()
             # Printing: until the arc is off and the run-out has ended.
             done = self._wait(lambda: self.arc is not None and not self.arc.arc_on
-                              and self.torch is not None and self.torch.at_path_end
-                              and not self.torch.moving and self.now() > t_on,
+                              and (self._cut_short() or (
+                                  self.torch is not None and self.torch.at_path_end
+                                  and not self.torch.moving)) and self.now() > t_on,
                               p['layer_timeout'], goal_handle)
             self._arc(False)
+            if done and self._cut_short():
+                return self._abort(goal_handle, result, stats, i,
+                                   'layer %d: arc off before the path end (%s)'
+                                   % (i, self.arc.reason))
             if goal_handle.is_cancel_requested:
                 self._deactivate()
                 goal_handle.canceled()

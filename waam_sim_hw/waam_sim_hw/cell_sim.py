@@ -52,6 +52,9 @@ PARAMS = [
           0.0, 1e6),
     Param('lockstep', True, 'advance a control period only once its command arrived'),
     Param('lockstep_timeout', 2.0, 's (wall), how long to wait for a command', 0.001, 60.0),
+    Param('command_watchdog', 5, 'control periods in a row with the arc on and no '
+          'process_command before the power source turns the arc off and the robot stops '
+          '(0: off)', 0, 10000),
     Param('wait_for_processing', True, 'in lockstep, also wait until the bead geometry of '
           'period k-2 is out before simulating period k (no laser line is dropped)'),
     Param('hold_after_layer', 2.0, 's (sim) the clock may run after a layer ends before the '
@@ -116,6 +119,8 @@ class CellSim(Node):
         self.layer_in_progress = False  # between arc on and the end of the run-out
         self.paused = False
         self.missed_commands = 0
+        self.watchdog = p['command_watchdog']
+        self._missed_in_row = 0
         self._commands = {}
         self._last_command = None
         self._boundary_done = False
@@ -224,13 +229,18 @@ class CellSim(Node):
                     self._report(DiagnosticStatus.WARN, 'no command for period %d of layer %d '
                                  'within %.3f s: holding the last one'
                                  % (self.layer_period, self.robot.layer, self.timeout))
+                    self._missed()
                 else:
                     del self._commands[self.k * self.period_ns]
                     self._apply(cmd)
+                    self._missed_in_row = 0
             elif self.power.arc_on:
                 cmd = self._commands.pop(max(self._commands), None) if self._commands else None
                 if cmd is not None:
                     self._apply(cmd)
+                    self._missed_in_row = 0
+                else:
+                    self._missed()
             self._simulate_period()
             self._boundary_done = False
             self._wait_since = None
@@ -251,6 +261,19 @@ class CellSim(Node):
             self.power.publish_state(stamp)
         self._boundary_done = True
         self._wait_since = time.monotonic()
+
+    def _missed(self) -> None:
+        """One more period with the arc on and no command: the watchdog may trip."""
+        self._missed_in_row += 1
+        if self.watchdog and self._missed_in_row >= self.watchdog and self.power.arc_on:
+            why = ('watchdog: no process_command for %d periods with the arc on'
+                   % self._missed_in_row)
+            self.power.arc_off(why)
+            self.plant.end_layer()
+            self.robot.robot.set_speed(0.0)
+            self.feeder.on_command(ProcessCommand(arc_on=False, layer=self.robot.layer))
+            self._missed_in_row = 0
+            self._report(DiagnosticStatus.ERROR, why + ': arc off, torch stopped')
 
     def _apply(self, cmd: ProcessCommand) -> None:
         self._last_command = cmd
