@@ -66,3 +66,36 @@ def test_bad_parameter_stops_node_naming_it(pkg, exe, arg, name, why, tmp_path):
     out = proc.output()
     assert proc.proc.returncode == 2, out
     assert name in out and why in out and 'allowed' in out, out
+
+
+@pytest.mark.parametrize('pkg,exe', [('waam_controller', 'geometry_controller'),
+                                     ('waam_sim_hw', 'cell_sim'),
+                                     ('waam_model', 'rnn_prediction')],
+                         ids=['geometry_controller', 'cell_sim', 'rnn_prediction'])
+def test_installed_parameters_apply_under_a_namespace(pkg, exe, tmp_path):
+    """The YAML files are keyed /**/<node>, so two cells in one domain (-r __ns:=/cellA)
+    share them: use_sim_time (true for every node but cell_sim, the clock's source) and
+    every other value reach the namespaced node."""
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.node import Node
+    domain = next_domain_id()
+    proc = Proc(_command(pkg, exe, ['-r', '__ns:=/cellA']), domain,
+                str(tmp_path / (exe + '.log')))
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = Node('probe', context=ctx)
+    try:
+        assert proc.wait_for('ready', 60.0), proc.output()
+        client = node.create_client(GetParameters, '/cellA/%s/get_parameters' % exe)
+        assert client.wait_for_service(timeout_sec=30.0)
+        future = client.call_async(GetParameters.Request(names=['use_sim_time']))
+        rclpy.spin_until_future_complete(node, future, timeout_sec=30.0,
+                                         executor=rclpy.executors.SingleThreadedExecutor(
+                                             context=ctx))
+        assert future.done()
+        assert future.result().values[0].bool_value is (exe != 'cell_sim')
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        proc.close()

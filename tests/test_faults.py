@@ -33,7 +33,7 @@ def params_dir(tmp_path, package, name, **changes):
     d.mkdir(exist_ok=True)
     src = os.path.join(get_package_share_directory(package), 'config', name + '.yaml')
     data = yaml.safe_load(open(src))
-    data[name]['ros__parameters'].update(changes)
+    data['/**/' + name]['ros__parameters'].update(changes)
     with open(d / (name + '.yaml'), 'w') as f:
         yaml.safe_dump(data, f)
     return str(d)

@@ -1,6 +1,6 @@
 # Parameters of the bag_recorder node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-bag_recorder:
+/**/bag_recorder:
   ros__parameters:
     use_sim_time: true
     bag_path: ''  # folder of the new bag (must not exist); "": recorder idle

@@ -1,6 +1,6 @@
 # Parameters of the build_sequencer node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-build_sequencer:
+/**/build_sequencer:
   ros__parameters:
     use_sim_time: true
     strategy: 'baseline'  # strategy when the goal names none

@@ -1,6 +1,6 @@
 # Parameters of the geometry_controller node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-geometry_controller:
+/**/geometry_controller:
   ros__parameters:
     use_sim_time: true
     strategy: 'rnn'  # strategy used when the layer plan names none

@@ -76,7 +76,7 @@ def write_overrides(path: str, node: str, values: Dict[str, object]) -> str:
     """Write a one-node parameter file (a later --params-file wins over the defaults)."""
     import yaml
     with open(path, 'w') as f:
-        yaml.safe_dump({node: {'ros__parameters': dict(values)}}, f)
+        yaml.safe_dump({'/**/' + node: {'ros__parameters': dict(values)}}, f)
     return path
 
 

@@ -1,6 +1,6 @@
 # Parameters of the model_adapter node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-model_adapter:
+/**/model_adapter:
   ros__parameters:
     use_sim_time: true
     model_path: ''  # initial model file; "": the shipped size-16 RNN

@@ -1,6 +1,6 @@
 # Parameters of the rnn_prediction node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-rnn_prediction:
+/**/rnn_prediction:
   ros__parameters:
     use_sim_time: true
     model_path: ''  # model file (.pt with its .json); "": the shipped size-16 RNN

@@ -1,6 +1,6 @@
 # Parameters of the line_scanner node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-line_scanner:
+/**/line_scanner:
   ros__parameters:
     use_sim_time: true
     rate: 250.0  # Hz, line rate (stand-alone; in cell_sim the simulator sets it)

@@ -1,6 +1,6 @@
 # Parameters of the profile_processor node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-profile_processor:
+/**/profile_processor:
   ros__parameters:
     use_sim_time: true
     control_rate: 10.0  # Hz, rate of bead_geometry (one per control period)

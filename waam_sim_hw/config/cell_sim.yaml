@@ -1,6 +1,6 @@
 # Parameters of the cell_sim node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-cell_sim:
+/**/cell_sim:
   ros__parameters:
     use_sim_time: false
     plant: 'waam_sim_hw.core.plant:ThinWallPlant'  # module:Class of the process plant (see docs/ARCHITECTURE.md, "Plant protocol")

@@ -1,6 +1,6 @@
 # Parameters of the robot_streaming node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-robot_streaming:
+/**/robot_streaming:
   ros__parameters:
     use_sim_time: true
     feedback_rate: 250.0  # Hz, rate of joint_states (the robot feedback)

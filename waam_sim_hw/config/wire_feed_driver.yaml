@@ -1,6 +1,6 @@
 # Parameters of the wire_feed_driver node (ros__parameters; SI units). Loaded with
 # --params-file; every key is declared with its range by the node.
-wire_feed_driver:
+/**/wire_feed_driver:
   ros__parameters:
     use_sim_time: true
     min_rate: 0.0212  # m/s, slowest wire feed the feeder applies
