@@ -18,7 +18,9 @@ fast as it can), and it stops the clock while `pause_simulation` holds it (used 
 sequencer while it fine-tunes, so sim builds stay deterministic). For the first
 `hold_after_layer` seconds after a layer the clock keeps the control period; for the rest
 of the dwell it steps by `idle_clock_step` (never past the next layer start), since every
-node on sim time handles every /clock message and nothing runs between layers.
+node on sim time handles every /clock message and nothing runs between layers. With no
+build running (no active layer plan) the clock runs at real time, one `idle_clock_step`
+per second of wall time: an idle graph does not spin.
 """
 import time
 
@@ -39,6 +41,10 @@ from waam_sim_hw.core import protocol
 from waam_sim_hw.power_source import PowerSource
 from waam_sim_hw.robot_streaming import RobotStreaming
 from waam_sim_hw.wire_feed_driver import WireFeedDriver
+
+#: s (wall), period of the simulation loop while a build runs and while none does
+FAST_LOOP_S = 0.001
+IDLE_LOOP_S = 0.05
 
 PARAMS = [
     Param('plant', 'waam_sim_hw.core.plant:ThinWallPlant',
@@ -128,6 +134,7 @@ class CellSim(Node):
         self._wall0 = time.monotonic()
         self._arc = False
         self._hold_ns = None            # do not pass this time before arc on (layer start)
+        self._build_active = False      # a layer plan of a running build is out
         self._post_layer = False        # the hold is the end-of-layer one (fine steps)
         self._clock_msg = None
         self._clock_wall = 0.0
@@ -142,7 +149,7 @@ class CellSim(Node):
         self.create_subscription(BeadGeometry, 'bead_geometry', self._on_geometry, qos.CONTROL)
         self.create_service(SetBool, 'pause_simulation', self._on_pause)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.001, self._run, clock=self._steady)
+        self._loop = self.create_timer(FAST_LOOP_S, self._run, clock=self._steady)
 
     # --- inputs -------------------------------------------------------------------------
     def _on_command(self, msg: ProcessCommand) -> None:
@@ -165,6 +172,7 @@ class CellSim(Node):
         return self._geometry_ns >= (self.k - 1) * self.period_ns
 
     def _on_plan(self, msg: LayerPlan) -> None:
+        self._build_active = bool(msg.active)
         if msg.active and (msg.build_id != self.build_id):
             self.build_id = msg.build_id
             if msg.layer == 0:
@@ -193,6 +201,11 @@ class CellSim(Node):
 
     # --- the loop -----------------------------------------------------------------------
     def _run(self) -> None:
+        # Poll fast while a build runs, slowly without one (an idle graph idles).
+        period = int((FAST_LOOP_S if self._build_active or self.power.arc_on
+                      or self.layer_in_progress else IDLE_LOOP_S) * 1e9)
+        if self._loop.timer_period_ns != period:
+            self._loop.timer_period_ns = period
         wall_end = time.monotonic() + 0.02  # stay responsive to callbacks
         if self.paused:
             self._refresh_clock()
@@ -201,7 +214,11 @@ class CellSim(Node):
                 if self.k * self.period_ns * 1e-9 > self.rtf * (time.monotonic() - self._wall0):
                     return
             idle = not (self.power.arc_on or self.layer_in_progress)
-            if idle and time.monotonic() - self._idle_wall < self.idle_wall_period:
+            # No build: the clock runs at real time (one idle step per its length of wall
+            # time), so an idle graph idles; within a build it runs as fast as it may.
+            wait = (self.idle_wall_period if self._build_active
+                    else self.idle_step_periods * self.period_ns * 1e-9)
+            if idle and time.monotonic() - self._idle_wall < wait:
                 return
             if self._hold_ns is not None and not self.power.arc_on:
                 if self.k * self.period_ns >= self._hold_ns:
