@@ -241,3 +241,23 @@ def test_csv_s_against_direction_and_optional_columns(tmp_path):
         q.context['temperature'] = np.linspace(100, 200, len(q))
     back = read_csv(write_csv(tmp_path / 'y.csv', seqs))
     assert all(a.equals(b) for a, b in zip(seqs, back))
+
+
+def test_context_ablation_reports_each_input_left_out(tmp_path, capsys):
+    import json as _json
+    from waam_model.tools import add_ablation_parser
+    p = argparse.ArgumentParser(prog='waam')
+    add_ablation_parser(p.add_subparsers(dest='command', required=True))
+    csv = _lab_csv(tmp_path / 'walls.csv', n_layers=6)
+    args = p.parse_args([str(a) for a in [
+        'ablation', csv, '--out', tmp_path / 'abl', '--context', '--structures', 'rnn',
+        '--sizes', '3', '--epochs', 10, '--test-builds', '2', '--no-progress']])
+    assert args.func(args) == 0
+    rep = _json.loads((tmp_path / 'abl' / 'context_ablation.json').read_text())
+    labels = [r['label'] for r in rep['runs']]
+    assert labels[:2] == ['paper', 'all context']
+    context = rep['runs'][1]['inputs'][2:]
+    assert 'prev_dh' in context and labels[2:] == ['without ' + c for c in context]
+    for r in rep['runs']:
+        assert r['test']['n_dh'] > 0 and r['test']['mae_dh'] > 0
+    assert 'test MAE dh' in (tmp_path / 'abl' / 'context_ablation.md').read_text()

@@ -554,6 +554,10 @@ def plot_errors(report: dict, path) -> Path:
 def _ablation_job(args: argparse.Namespace) -> int:
     """``waam ablation``: structure x size grid on one split; see the module docstring."""
     ds = prepare_data(args)
+    if args.context:
+        import sys as _sys
+        from .context_ablation import run_context_ablation
+        return run_context_ablation(args, ds, _sys.modules[__name__])
     tr, va = ds.train_sequences(), ds.val_sequences()
     print(_data_line(ds, tr, va, args.split_by))
     inputs = model_inputs(args, tr)
@@ -644,6 +648,11 @@ def add_ablation_parser(subparsers) -> argparse.ArgumentParser:
                    help='comma-separated hidden sizes / NARX history lengths '
                         '(default: 3,8,16,64)')
     _add_common(p, 'training epochs per model')
+    p.add_argument('--context', action='store_true',
+                   help='instead of the structure x size grid: train the first structure '
+                        'and size with the paper\'s inputs, with all the context the data '
+                        'have and with all but one context input at a time, and report the '
+                        'validation and test errors of each (which inputs earn their place)')
     p.add_argument('--timing-steps', type=_positive_int, default=2000,
                    help='steps averaged per inference-time measurement (default: %(default)s)')
     p.set_defaults(func=run_ablation)
