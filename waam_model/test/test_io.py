@@ -139,3 +139,29 @@ def test_malicious_pickle_is_refused(tmp_path, container):
         # the payload is live: an unrestricted unpickler would have written the file
         pickle.loads(pt.read_bytes())
         assert target.read_text() == 'pwned'
+
+
+def test_archive_that_would_inflate_too_far_is_refused_before_loading(tmp_path):
+    import hashlib
+    import zipfile
+    stem = tmp_path / 'bomb'
+    save_model(make_model('rnn', 4, NORM), stem, {})
+    pt, js = model_paths(stem)
+    with zipfile.ZipFile(pt, 'w', zipfile.ZIP_DEFLATED) as z:
+        z.writestr('bomb/data/0', b'\0' * (70 * 1024 * 1024))   # 70 MiB of zeros, ~70 KB
+    assert pt.stat().st_size < 1024 * 1024
+    meta = json.loads(js.read_text())
+    meta['weights_sha256'] = hashlib.sha256(pt.read_bytes()).hexdigest()
+    js.write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match='inflate'):
+        load_model(stem)
+
+
+def test_declared_size_beyond_the_limit_is_refused_before_building(tmp_path):
+    stem = tmp_path / 'big'
+    save_model(make_model('rnn', 4, NORM), stem, {})
+    _, js = model_paths(stem)
+    meta = json.loads(js.read_text())
+    js.write_text(json.dumps({**meta, 'size': 30000}))
+    with pytest.raises(ModelFileError, match='size = 30000'):
+        load_model(stem)

@@ -164,6 +164,22 @@ def read_metadata(path: PathLike) -> dict:
     return meta
 
 
+def _check_inflated_size(pt: Path, data: bytes) -> None:
+    """Refuse a weights archive that would inflate beyond MAX_WEIGHTS_BYTES (a zip bomb),
+    from its directory alone, before anything is decompressed."""
+    import zipfile
+    if not zipfile.is_zipfile(_io.BytesIO(data)):
+        return  # not an archive: torch.load refuses it below
+    try:
+        with zipfile.ZipFile(_io.BytesIO(data)) as z:
+            total = sum(i.file_size for i in z.infolist())
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ModelFileError(f'{pt}: unreadable weights archive: {exc}') from exc
+    if total > MAX_WEIGHTS_BYTES:
+        raise ModelFileError(f'{pt}: the weights would inflate to {total} bytes, more than '
+                             f'the {MAX_WEIGHTS_BYTES} a model file may have')
+
+
 def load_model(path: PathLike) -> Tuple[ProcessModel, dict]:
     """Load a model saved by :func:`save_model` (``path``: stem, ``.pt`` or ``.json``).
 
@@ -189,6 +205,7 @@ def load_model(path: PathLike) -> Tuple[ProcessModel, dict]:
     if sha != meta['weights_sha256']:
         raise ModelFileError(f'{pt}: SHA-256 {sha[:12]}... does not match the metadata '
                              f'({str(meta["weights_sha256"])[:12]}...): corrupt or replaced file')
+    _check_inflated_size(pt, data)
     try:
         state = torch.load(_io.BytesIO(data), map_location='cpu', weights_only=True)
     except Exception as exc:  # noqa: B902 - any unpickling failure means "refuse"
