@@ -64,6 +64,7 @@ from .core import (compute_normalisation, Dataset, evaluate, fit_sequences, LogL
                    make_model, ModelFileError, save_dataset, save_model, select, split_keys,
                    STRUCTURES, time_per_step, train)
 from .core.basis import BASES, detect_basis, resample_to_period
+from .core.dataset import check_physical
 from .core.context import available, check_inputs, CONTEXT_NAMES, derive_context, PAPER_INPUTS
 from .data import load_sequences
 
@@ -249,6 +250,10 @@ def prepare_data(args: argparse.Namespace) -> Dataset:
     ``ds.split`` holds ``train``, ``val`` and ``test`` keys; ``args.basis`` the sample basis.
     """
     seqs = load_sequences(args.inputs, topic=args.topic)
+    for q in seqs:  # bags as well as CSV files (read_csv also names the row)
+        why = check_physical(q)
+        if why is not None:
+            raise ValueError(f'build {q.build!r} {why}')
     kind, step = (detect_basis(seqs, CONTROL_PERIOD) if args.sample_basis == 'auto'
                   else (args.sample_basis, None))
     args.basis = {'kind': 'time', 'period': CONTROL_PERIOD}

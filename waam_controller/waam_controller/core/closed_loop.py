@@ -179,7 +179,6 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                     fb.measure(float(s_k), y_k)
             res = fb.finish_layer()
             if res is not None:
-                res.pop('old_profile', None)
                 ff_log.append(dict(res, layer=layer))
 
     def adapt(trace: LayerTrace):
