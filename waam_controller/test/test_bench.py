@@ -81,7 +81,8 @@ def test_json_has_every_section_and_key(quick):
             'geometry_controller', 'model_adapter'} <= set(mem['processes'])
     for p in mem['processes'].values():
         assert {'rss_start', 'rss_after', 'rss_peak', 'torch_mapped', 'nodes'} <= set(p)
-    assert set(mem['targets']) == {'cell_sim', 'profile_processor', 'build_sequencer'}
+    assert set(mem['targets']) == {'cell_sim', 'profile_processor', 'build_sequencer',
+                                   'geometry_controller'}
     assert {'import_check', 'short_run', 'pass'} <= set(mem)
 
     for c in data['checks']:
