@@ -1,4 +1,4 @@
-"""Test isolation shared by every test folder: each test session gets DDS domains of its own
+"""Test isolation shared by every test folder: each pytest run gets DDS domains of its own
 and discovery limited to this host, so runs side by side never hear each other."""
 import itertools
 import os
@@ -6,7 +6,7 @@ import os
 import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-# Domains 1..100 are drawn per session from the process id; each request takes the next one.
+# Domains 1..100 are drawn per pytest run from the process id; each request takes the next one.
 _BASE = 1 + (os.getpid() * 7) % 90
 _COUNTER = itertools.count()
 
