@@ -356,11 +356,15 @@ def test_controller_killed_mid_layer_turns_the_arc_off_and_aborts_the_goal(graph
     from waam_common import qos
     from waam_interfaces.msg import ArcState, ControlStep
     periods, arcs = [], []
-    g.node.create_subscription(ControlStep, 'control_step',
-                               lambda m: periods.append((m.layer, m.period)), qos.CONTROL)
+    steps = g.node.create_subscription(ControlStep, 'control_step',
+                                       lambda m: periods.append((m.layer, m.period)),
+                                       qos.CONTROL)
     g.node.create_subscription(ArcState, 'arc_state', arcs.append, qos.LATCHED)
+    # a baseline build starts at once and runs fast: be matched before it does
+    assert g.spin_until(lambda: steps.get_publisher_count() > 0 and arcs, 60.0)
+    g.spin_until(lambda: False, 1.5)  # the publishers' side of the match completes
     result = g.send(build_id='kill-ctl', strategy='baseline', n_layers=2, dwell=5.0)
-    assert g.spin_until(lambda: (0, 20) in periods, 120.0)
+    assert g.spin_until(lambda: any(layer == 0 and k >= 5 for layer, k in periods), 120.0)
     assert arcs and arcs[-1].arc_on
     g.graph.kill('geometry_controller')
     t_kill = time.monotonic()
