@@ -388,6 +388,11 @@ def _train_job(args: argparse.Namespace) -> int:
     for line in data_warnings(norm, inputs):
         print(line, file=sys.stderr)
     print('model inputs: ' + ', '.join(inputs))
+    if len(inputs) > 2:
+        print('note: context inputs sharpen the prediction; the controller acts on the '
+              'sensitivity to v_T, v_W, which context the inputs themselves drive (the '
+              'temperature, the previous layers) can distort: check the closed loop with '
+              '`waam offline --model` before using the model for control (docs/RESULTS.md)')
     ll = _fit_loglog(tr)
     model = make_model(args.structure, args.size, norm, seed=args.seed, inputs=inputs)
     res = train(model, tr, va, epochs=args.epochs, lr=args.lr, seed=args.seed,
