@@ -532,31 +532,30 @@ def check_args(args) -> str:
                                   and lo <= v <= hi):
             return '--%s %r is outside [%g, %g]' % (name.replace('_', '-'), v, lo, hi)
         return ''
+    from waam_controller.offline import json_path_problem
+    job = getattr(args, 'job', '')
+    if job == 'offline':
+        return ''  # checks its own (cmd_offline)
     for name, lo, hi in (('layers', 1, 10000), ('levels', 1, 1000), ('dwell', 0.0, 3600.0),
                          ('timeout', 1.0, 7 * 86400.0), ('startup_timeout', 1.0, 3600.0),
                          ('rate', 1e-3, 1e3), ('real_time_factor', 0.0, 1e6),
                          ('show', 0.0, 86400.0)):
-        if getattr(args, 'job', '') == 'offline':
-            break
         why = finite(name, lo, hi)
         if why:
             return why
     out = getattr(args, 'out', None)
     if isinstance(out, str) and out and os.path.exists(out) and not os.path.isdir(out):
         return '--out %s is a file, not a folder' % out
-    for name in ('json',):
-        path = getattr(args, name, None)
-        if path and getattr(args, 'job', '') not in ('train', 'ablation', 'offline'):
-            folder = os.path.dirname(os.path.abspath(path)) or '.'
-            if os.path.isdir(path) or not os.path.isdir(folder) or \
-                    not os.access(folder, os.W_OK):
-                return '--json %s cannot be written (no such folder, not writable, or a ' \
-                    'folder)' % path
+    path = getattr(args, 'json', None)
+    if path and job not in ('train', 'ablation'):
+        why = json_path_problem(path)
+        if why:
+            return why
     params_dir = getattr(args, 'params_dir', None)
     if params_dir and not os.path.isdir(params_dir):
         return '--params-dir %s is not a folder' % params_dir
     model = getattr(args, 'model', None)
-    if model and getattr(args, 'job', '') not in ('offline', 'evaluate'):
+    if model and job != 'evaluate':
         from waam_model.core.io import model_paths
         from waam_model.defaults import resolve
         pt, js = model_paths(resolve(model, model))

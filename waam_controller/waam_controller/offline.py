@@ -71,6 +71,14 @@ def sweep_points(sets, sweeps, allowed) -> list:
     return points
 
 
+def json_path_problem(path) -> str:
+    """Why a --json path cannot be written (checked before the work is done), or ''."""
+    folder = os.path.dirname(os.path.abspath(path)) or '.'
+    if os.path.isdir(path) or not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+        return '--json %s cannot be written (no such folder, not writable, or a folder)' % path
+    return ''
+
+
 def check_args(args) -> str:
     """Why the arguments cannot work (checked before any build), or ''."""
     if not 1 <= args.layers <= 1000:
@@ -79,13 +87,7 @@ def check_args(args) -> str:
         return '--dwell %r s is outside [0, 3600]' % args.dwell
     if args.threads < 1:
         return '--threads must be >= 1'
-    if args.json:
-        folder = os.path.dirname(os.path.abspath(args.json))
-        if os.path.isdir(args.json) or not os.path.isdir(folder) or \
-                not os.access(folder, os.W_OK):
-            return '--json %s cannot be written (no such folder, not writable, or a folder)' \
-                % args.json
-    return ''
+    return json_path_problem(args.json) if args.json else ''
 
 
 def cmd_offline(args) -> int:
