@@ -11,6 +11,7 @@ COPY waam_model src/waam_model
 COPY waam_controller src/waam_controller
 COPY waam_sim_hw src/waam_sim_hw
 COPY waam_scanner src/waam_scanner
+COPY waam_tools src/waam_tools
 COPY requirements.lock /tmp/requirements.lock
 
 # The pip-only keys are installed below at the versions of requirements.lock.
@@ -27,4 +28,4 @@ RUN . /opt/ros/jazzy/setup.sh && colcon build --event-handlers console_direct-
 
 COPY docker/entrypoint.sh /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]
-CMD ["ros2", "launch", "waam_controller", "waam_sim.launch.py"]
+CMD ["ros2", "launch", "waam_tools", "waam_sim.launch.py"]

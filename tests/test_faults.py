@@ -22,7 +22,7 @@ from procs import ros_env  # noqa: E402
 from test_graph_build import check_commands, read_bag, run_build  # noqa: E402
 
 from conftest import next_domain_id  # noqa: E402
-from waam_controller.graph import default_graph, Graph  # noqa: E402
+from waam_tools.graph import default_graph, Graph  # noqa: E402
 from waam_interfaces.action import BuildPart  # noqa: E402
 
 
@@ -109,7 +109,7 @@ def test_power_source_refusing_arc_stops_the_build_safely(tmp_path):
     import json
     import subprocess
     out = tmp_path / 'refused'
-    cmd = [sys.executable, '-m', 'waam_controller.cli', 'build', '--strategy', 'baseline',
+    cmd = [sys.executable, '-m', 'waam_tools.cli', 'build', '--strategy', 'baseline',
            '--layers', '1', '--dwell', '1', '--out', str(out), '--json', str(out) + '.json',
            '--domain-id', str(next_domain_id()), '--params-dir', pdir]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -250,7 +250,7 @@ class GraphRun:
         return predicate()
 
     def send(self, **goal):
-        from waam_controller.cli import wait_recorder
+        from waam_tools.cli import wait_recorder
         assert self.spin_until(self.client.server_is_ready, 60.0)
         assert wait_recorder(self.node, 30.0, lambda: self.ex.spin_once(timeout_sec=0.05))
         future = self.client.send_goal_async(BuildPart.Goal(**goal), feedback_callback=lambda

@@ -22,7 +22,7 @@ DU_MAX = np.array([0.002, 0.00423])
 
 def run_build(tmp_path, strategy, layers=2, dwell=5.0, extra=()):
     out = tmp_path / strategy
-    cmd = [sys.executable, '-m', 'waam_controller.cli', 'build', '--strategy', strategy,
+    cmd = [sys.executable, '-m', 'waam_tools.cli', 'build', '--strategy', strategy,
            '--layers', str(layers), '--dwell', str(dwell), '--out', str(out),
            '--json', str(out) + '.json', '--domain-id', str(next_domain_id())] + list(extra)
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
@@ -133,8 +133,8 @@ def test_recorded_layer_stats_match_the_bag(baseline):
     """The sequencer records a layer only once the geometry of its last period is in: the
     LayerStats it published equal those `waam evaluate` recomputes from the bag's
     bead_geometry (a geometry that came after the layer was recorded would differ)."""
-    from waam_controller.report.bags import load_build
-    from waam_controller.report.evaluate import _build_entry
+    from waam_tools.report.bags import load_build
+    from waam_tools.report.evaluate import _build_entry
     result, _, _ = baseline
     entry, _ = _build_entry(load_build(result['bag']))
     assert entry['stats_check']['checked']

@@ -17,7 +17,7 @@ def test_idle_graph_publishes_clock_at_real_time(domain_id, tmp_path):
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
     from waam_common import qos
-    p = Proc([sys.executable, '-m', 'waam_controller.cli', 'bringup', '--out',
+    p = Proc([sys.executable, '-m', 'waam_tools.cli', 'bringup', '--out',
               str(tmp_path / 'run')], domain_id, str(tmp_path / 'bringup.log'))
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain_id)

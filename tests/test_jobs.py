@@ -12,7 +12,7 @@ from conftest import next_domain_id  # noqa: E402
 
 
 def waam(*args, timeout=600):
-    proc = subprocess.run([sys.executable, '-m', 'waam_controller.cli'] + list(args),
+    proc = subprocess.run([sys.executable, '-m', 'waam_tools.cli'] + list(args),
                           capture_output=True, text=True, timeout=timeout)
     return proc.returncode, proc.stdout + proc.stderr
 

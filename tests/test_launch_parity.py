@@ -1,7 +1,7 @@
-"""`ros2 launch waam_controller waam_sim.launch.py` starts the graph of `waam bringup`.
+"""`ros2 launch waam_tools waam_sim.launch.py` starts the graph of `waam bringup`.
 
 `launch` itself is not installable here, so the launch file is checked in two parts: it
-takes its processes from `waam_controller.graph.launch_graph` and declares every argument
+takes its processes from `waam_tools.graph.launch_graph` and declares every argument
 of it (read from its source), and `launch_graph` gives, for the same options, the command
 lines that a running `waam bringup` started, with the same parameter files and the same
 values set over them."""
@@ -16,10 +16,10 @@ import yaml
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), 'helpers'))
 from procs import Proc  # noqa: E402
 
-from waam_controller.graph import LAUNCH_ARGUMENTS, launch_graph  # noqa: E402
+from waam_tools.graph import LAUNCH_ARGUMENTS, launch_graph  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-LAUNCH_FILE = os.path.join(HERE, '..', 'waam_controller', 'launch', 'waam_sim.launch.py')
+LAUNCH_FILE = os.path.join(HERE, '..', 'waam_tools', 'launch', 'waam_sim.launch.py')
 # bringup options with no launch argument: how long to wait, and the traffic probe
 BRINGUP_ONLY = {'startup_timeout', 'show'}
 RENAMED = {'no_sim': 'sim'}
@@ -28,7 +28,7 @@ RENAMED = {'no_sim': 'sim'}
 def test_the_launch_file_takes_the_graph_and_the_arguments_from_launch_graph():
     tree = ast.parse(open(LAUNCH_FILE).read())
     imported = {a.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
-                and node.module == 'waam_controller.graph' for a in node.names}
+                and node.module == 'waam_tools.graph' for a in node.names}
     assert {'launch_graph', 'LAUNCH_ARGUMENTS'} <= imported
     called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call)
               and isinstance(n.func, ast.Name)}
@@ -40,7 +40,7 @@ def test_the_launch_file_takes_the_graph_and_the_arguments_from_launch_graph():
 
 
 def test_every_bringup_option_is_a_launch_argument():
-    from waam_controller.cli import make_parser
+    from waam_tools.cli import make_parser
     sub = next(a for a in make_parser()._actions if a.dest == 'job')
     options = {a.dest for a in sub.choices['bringup']._actions if a.dest != 'help'}
     options = {RENAMED.get(o, o) for o in options - BRINGUP_ONLY}
@@ -62,7 +62,7 @@ def test_launch_graph_refuses_bad_arguments(tmp_path):
 def test_launch_graph_runs_what_bringup_runs(domain_id, tmp_path):
     options = {'seed': '3', 'namespace': 'cellP', 'real_time_factor': '2.5'}
     run = tmp_path / 'bringup'
-    p = Proc([sys.executable, '-m', 'waam_controller.cli', 'bringup', '--out', str(run),
+    p = Proc([sys.executable, '-m', 'waam_tools.cli', 'bringup', '--out', str(run),
               '--seed', '3', '--namespace', 'cellP', '--real-time-factor', '2.5'],
              domain_id, str(tmp_path / 'bringup.log'))
     try:

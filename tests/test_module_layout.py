@@ -152,7 +152,7 @@ def test_no_tracked_python_file_over_the_line_limit():
 
 def test_no_import_cycle_among_project_modules():
     modules = project_modules(tracked_py_files())
-    assert {'waam_controller.cli', 'waam_controller.bench', 'waam_common',
+    assert {'waam_tools.cli', 'waam_tools.bench', 'waam_common',
             'waam_scanner.core.profile'} <= set(modules)
     graph = import_graph(modules)
     assert any(graph.values())

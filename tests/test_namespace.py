@@ -18,7 +18,7 @@ from waam_common.bag_types import waam_typestore  # noqa: E402
 
 
 def _start(tmp_path, name, domain, seed):
-    cmd = [sys.executable, '-m', 'waam_controller.cli', 'build', '--namespace', name,
+    cmd = [sys.executable, '-m', 'waam_tools.cli', 'build', '--namespace', name,
            '--domain-id', str(domain), '--seed', str(seed), '--layers', '1',
            '--strategy', 'baseline', '--dwell', '2', '--bag', '', '--startup-timeout', '120',
            '--out', str(tmp_path / name), '--json', str(tmp_path / (name + '.json'))]
@@ -62,7 +62,7 @@ def test_two_namespaced_cells_share_a_domain(tmp_path):
 
 
 def test_a_bad_namespace_is_refused_before_anything_starts(tmp_path):
-    proc = subprocess.run([sys.executable, '-m', 'waam_controller.cli', 'build',
+    proc = subprocess.run([sys.executable, '-m', 'waam_tools.cli', 'build',
                            '--namespace', 'cell-A', '--out', str(tmp_path / 'x')],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stdout + proc.stderr

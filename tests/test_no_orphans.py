@@ -14,7 +14,7 @@ pytestmark = pytest.mark.slow
 
 
 def _bringup(domain_id, tmp_path):
-    p = Proc([sys.executable, '-m', 'waam_controller.cli', 'bringup', '--out',
+    p = Proc([sys.executable, '-m', 'waam_tools.cli', 'bringup', '--out',
               str(tmp_path / 'run')], domain_id, str(tmp_path / 'bringup.log'))
     assert p.wait_for('node graph up', 90.0), p.output()[-3000:]
     nodes = psutil.Process(p.proc.pid).children(recursive=True)

@@ -21,7 +21,7 @@ from test_executables import _command  # noqa: E402
 from conftest import next_domain_id  # noqa: E402
 from waam_common import qos  # noqa: E402
 from waam_common.bag_types import waam_typestore  # noqa: E402
-from waam_controller.replay import (  # noqa: E402
+from waam_tools.replay import (  # noqa: E402
     BagError, plan_replay, replay, wait_for_subscribers)
 from waam_interfaces.msg import ModelPrediction  # noqa: E402
 

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_a_node_that_exits_cleanly_stops_the_bringup(domain_id, tmp_path):
-    p = Proc([sys.executable, '-m', 'waam_controller.cli', 'bringup', '--out',
+    p = Proc([sys.executable, '-m', 'waam_tools.cli', 'bringup', '--out',
               str(tmp_path / 'run')], domain_id, str(tmp_path / 'bringup.log'))
     try:
         assert p.wait_for('node graph up', 90.0), p.output()[-3000:]

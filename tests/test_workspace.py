@@ -1,6 +1,7 @@
-"""The built workspace is a real ROS 2 workspace: the ament index lists the five packages,
-every console script sits in lib/<package>/ where `ros2 run` looks, the numeric cores are
-free of ROS, and the docker compose file and the launch file name only real executables."""
+"""The built workspace is a real ROS 2 workspace: the ament index lists the six packages,
+every node's console script sits in lib/<package>/ where `ros2 run` looks, the `waam`
+command is waam_tools' console script on PATH, the numeric cores are free of ROS, and the
+docker compose file and the launch file name only real executables."""
 import ast
 import configparser
 import os
@@ -11,7 +12,10 @@ import sys
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PACKAGES = ['waam_interfaces', 'waam_model', 'waam_controller', 'waam_sim_hw', 'waam_scanner']
+PACKAGES = ['waam_interfaces', 'waam_model', 'waam_controller', 'waam_sim_hw', 'waam_scanner',
+            'waam_tools']
+# the packages of nodes (ros2 run executables)
+NODE_PACKAGES = PACKAGES[1:5]
 PY_PACKAGES = PACKAGES[1:]
 # Imports a numeric core must not make (directly or through what it imports).
 FORBIDDEN = re.compile(r'^(rclpy|rosidl_\w+|rcl_interfaces|builtin_interfaces|\w+_msgs|\w+_srvs'
@@ -27,7 +31,7 @@ def console_scripts(pkg):
             yield name, target
 
 
-def test_ament_index_lists_the_five_packages():
+def test_ament_index_lists_the_six_packages():
     from ament_index_python.packages import get_packages_with_prefixes
     found = get_packages_with_prefixes()
     for pkg in PACKAGES:
@@ -36,7 +40,7 @@ def test_ament_index_lists_the_five_packages():
                                                                              pkg))
 
 
-@pytest.mark.parametrize('pkg', PY_PACKAGES)
+@pytest.mark.parametrize('pkg', NODE_PACKAGES)
 def test_executables_installed_where_ros2_run_looks(pkg):
     from ament_index_python.packages import get_package_prefix
     cfg = configparser.ConfigParser()
@@ -50,6 +54,24 @@ def test_executables_installed_where_ros2_run_looks(pkg):
         assert module == '%s.%s' % (pkg, name), 'executable and module share one name'
         path = os.path.join(get_package_prefix(pkg), 'lib', pkg, name)
         assert os.access(path, os.X_OK), path
+
+
+def test_waam_is_the_console_script_of_waam_tools_on_path():
+    """colcon installs `waam` (waam_tools' entry point) into install/waam_tools/bin, which
+    the workspace's setup script puts on PATH; `waam --help` lists every job."""
+    import shutil
+    from ament_index_python.packages import get_package_prefix
+    assert list(console_scripts('waam_tools')) == [('waam', 'waam_tools.cli:main')]
+    path = os.path.join(get_package_prefix('waam_tools'), 'bin', 'waam')
+    assert os.access(path, os.X_OK), path
+    assert os.path.realpath(shutil.which('waam') or '') == os.path.realpath(path)
+    out = subprocess.run(['waam', '--help'], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    from waam_tools.cli import make_parser
+    jobs = [a for a in make_parser()._subparsers._group_actions[0].choices]
+    assert len(jobs) >= 10
+    for job in jobs:
+        assert re.search(r'^\s+waam %s\b' % re.escape(job), out.stdout, re.M), (job, out.stdout)
 
 
 def _core_files():
@@ -90,7 +112,7 @@ def test_cores_load_without_rclpy():
 
 
 def _all_executables():
-    return {(pkg, name) for pkg in PY_PACKAGES for name, _ in console_scripts(pkg)}
+    return {(pkg, name) for pkg in NODE_PACKAGES for name, _ in console_scripts(pkg)}
 
 
 def test_compose_names_only_real_executables():

@@ -11,18 +11,17 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>waam_interfaces</exec_depend>
   <exec_depend>waam_model</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-osqp-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
 
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
 
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-ruamel.yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

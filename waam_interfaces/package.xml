@@ -19,6 +19,10 @@
 
   <member_of_group>rosidl_interface_packages</member_of_group>
 
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <export>
     <build_type>ament_cmake</build_type>
   </export>

@@ -15,6 +15,11 @@
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

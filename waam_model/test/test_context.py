@@ -14,7 +14,7 @@ from waam_model.core.basis import detect_basis, resample_to_period
 from waam_model.core.context import (check_inputs, ContextTracker, derive_context,
                                      input_matrix, PAPER_INPUTS)
 from waam_model.core.dataset import make_synthetic, write_csv
-from waam_model.tools import add_train_parser
+from waam_tools.train import add_train_parser
 
 torch.set_num_threads(1)
 
@@ -245,7 +245,7 @@ def test_csv_s_against_direction_and_optional_columns(tmp_path):
 
 def test_context_ablation_reports_each_input_left_out(tmp_path, capsys):
     import json as _json
-    from waam_model.tools import add_ablation_parser
+    from waam_tools.train import add_ablation_parser
     p = argparse.ArgumentParser(prog='waam')
     add_ablation_parser(p.add_subparsers(dest='command', required=True))
     csv = _lab_csv(tmp_path / 'walls.csv', n_layers=6)

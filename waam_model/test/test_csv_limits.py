@@ -11,7 +11,7 @@ import pytest
 
 from waam_model.core import dataset
 from waam_model.core.dataset import CSV_MAX_BYTES, CSV_MAX_LINE, read_csv
-from waam_model.tools import add_train_parser
+from waam_tools.train import add_train_parser
 
 HEADER = 'build,layer,direction,s,v_T,v_W,dh,w\n'
 ROW = 'b,0,1,%r,0.008,0.07,0.0015,0.005\n'

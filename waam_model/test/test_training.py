@@ -122,3 +122,18 @@ def test_elman_bptt_gradients_match_autograd():
     mine = torch.autograd.grad((ElmanBPTT.apply(x, *params) * g).sum(), (x, *params))
     for a, b in zip(ref, mine):
         assert torch.allclose(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_progress_into_a_file_is_a_few_frames_not_one_per_epoch(data, monkeypatch):
+    """A bar written into a log (stderr not a terminal) redraws at most every
+    PROGRESS_FILE_INTERVAL_S, so a short training writes its first and last frame only."""
+    import io
+    from waam_model.core import training
+    tr, va, norm = data
+    log = io.StringIO()
+    monkeypatch.setattr(training.sys, 'stderr', log)
+    m = make_model('rnn', 4, norm, seed=0)
+    train(m, tr, va, epochs=300, lr=1e-2, progress=True, log_every=50)
+    frames = log.getvalue().count('\r')
+    assert 'train rnn' in log.getvalue()
+    assert frames <= 4, frames

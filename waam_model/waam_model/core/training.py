@@ -15,6 +15,7 @@ with the lowest validation MSE (training loss without a validation set) are rest
 import copy
 import dataclasses
 import math
+import sys
 import time
 from typing import Dict, List, Optional
 
@@ -24,6 +25,9 @@ from tqdm.auto import tqdm
 
 from .dataset import pad_batch, Sequence
 from .models import ProcessModel
+
+# s between two progress frames written into a file (not a terminal)
+PROGRESS_FILE_INTERVAL_S = 30.0
 
 
 @dataclasses.dataclass
@@ -174,8 +178,12 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
         best_loss = math.inf
         best_epoch = -1
         best_state = prev_state = _cpu_state(model)
+        # on a terminal the bar redraws freely; into a file (`waam train > log`) at most
+        # one frame every PROGRESS_FILE_INTERVAL_S
+        tty = bool(getattr(sys.stderr, 'isatty', lambda: False)())
         bar = tqdm(range(epochs), disable=not progress, desc=f'train {model.structure}',
-                   leave=True, dynamic_ncols=True)
+                   leave=True, dynamic_ncols=tty, file=sys.stderr,
+                   mininterval=0.1 if tty else PROGRESS_FILE_INTERVAL_S)
         for epoch in bar:
             model.train()
             perm = torch.randperm(n, generator=gen) if bs < n else torch.arange(n)
@@ -215,7 +223,7 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
                 post = {'loss': f'{ep_loss:.3e}'}
                 if val_mse:
                     post['val'] = f'{val_mse[-1]:.3e}'
-                bar.set_postfix(post)
+                bar.set_postfix(post, refresh=tty)
         bar.close()
         if vb is None:
             final = _mse(model, tb, teacher_forcing)

@@ -1,0 +1,34 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypelocation="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>waam_tools</name>
+  <version>0.1.0</version>
+  <description>The waam command line: graph bring-up, build goals, campaigns, training, in-process closed-loop runs, replay, reports and benchmarks.</description>
+  <maintainer email="maintainers@waam-control.org">WAAM control maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>waam_interfaces</exec_depend>
+  <exec_depend>waam_model</exec_depend>
+  <exec_depend>waam_controller</exec_depend>
+  <exec_depend>waam_sim_hw</exec_depend>
+  <exec_depend>waam_scanner</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-osqp-pip</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-psutil</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

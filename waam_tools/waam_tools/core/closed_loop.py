@@ -1,0 +1,383 @@
+# Copyright 2025 The WAAM closed-loop control authors.
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Closed-loop builds in process: plant, model, strategy and fine-tuning, no ROS.
+
+The same per-tick law as the node graph (`geometry_controller` with `rnn_prediction`),
+with the plant of `waam_sim_hw` stepped directly, so a controller can be tuned and the
+strategies compared in seconds rather than minutes:
+
+- layer i: the prediction state is reset at arc on (x_0 = 0), the strategy is reset to
+  u*; every control period k the model advances with the input applied in period k-1
+  (x_k = f(x_{k-1}, u_{k-1}), ybar_{k+1}, J_k), the target is y*_{k+1} = [h^(i)*(s) -
+  h^(i-1)(s), w*] at the position the torch reaches at the end of the period, and the
+  strategy's command is applied for the period;
+- after the layer the previous-layer map h^(i-1) is the wall's height map (the graph
+  uses the scanner's measurement of it, which matches it away from the wall ends);
+- with 'rnn_adaptive' the model is fine-tuned on the layer just built (its inputs and its
+  laid dh(s), w(s) sampled at the period positions, the data the graph's layer record
+  holds) with the regularised loss and the hold-out rule of `waam_model.core.finetune`.
+
+Differences from the graph, by design: no scanner noise or dropouts, no feeder
+quantisation, no run-out; the layer statistics use the plant's maps (heights on its s
+grid) instead of the processed laser lines.  Results are for tuning and comparison;
+the graph's figures are the ones to report.
+"""
+
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
+from waam_controller.core.qp import ControllerConfig
+from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
+from waam_controller.core.strategies import make_strategy, TickContext
+from waam_controller.core.targets import layer_target, LayerPlanner, PreviousLayer, target_position
+
+__all__ = ['ClosedLoopResult', 'LayerTrace', 'simulate_build']
+
+
+@dataclass
+class LayerTrace:
+    """One layer of a closed-loop build, SI units, one entry per control period."""
+
+    layer: int
+    direction: int
+    s: np.ndarray            # torch position at the end of each period, m
+    u: np.ndarray            # [T, 2] applied input, m/s
+    y: np.ndarray            # [T, 2] laid (dh, w) at s, m
+    predicted: np.ndarray    # [T, 2] model prediction for the applied input, m
+    target: np.ndarray       # [T, 2] y*, m
+    fallbacks: int = 0
+    context: Dict[str, np.ndarray] = field(default_factory=dict)  # model context per period
+
+
+@dataclass
+class ClosedLoopResult:
+    """Outcome of :func:`simulate_build`."""
+
+    strategy: str
+    stats: List[LayerStatistics]
+    summary: Dict[str, float]
+    layers: List[LayerTrace]
+    s_grid: np.ndarray                    # plant grid, m
+    heights: List[np.ndarray]             # wall height h(s) after every layer, m
+    finetune: List[dict] = field(default_factory=list)
+    reasons: Dict[str, int] = field(default_factory=dict)
+    feedforward: List[dict] = field(default_factory=list)
+
+
+def _model_predictor(model):
+    from waam_model.core.fastpath import OnlinePredictor
+    return OnlinePredictor.from_model(model)
+
+
+def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, model=None,
+                   loglog=None, n_layers: int = 25, seed: int = 0, dwell: float = 45.0,
+                   planner: Optional[LayerPlanner] = None, plant=None,
+                   finetune_options: Optional[dict] = None,
+                   edge_exclusion: float = 0.005,
+                   feedback: Optional[FeedbackConfig] = None,
+                   horizon=(1, 1), start_input: str = 'nominal',
+                   start_regularisation: Optional[float] = None) -> ClosedLoopResult:
+    """Build `n_layers` of a thin wall in process with one strategy.
+
+    Args:
+        strategy: 'baseline', 'loglog', 'rnn' or 'rnn_adaptive'.
+        config: controller parameters (defaults: the paper's).
+        model: the process model (a `waam_model` ProcessModel) for 'rnn' and
+            'rnn_adaptive'; 'rnn_adaptive' fine-tunes copies of it, never it.
+        loglog: the static model for 'loglog' (and the 'loglog' fallback).
+        planner: the layer planner (default: a wall of the plant's length, w* of the
+            config, 50 mm high in 1.8 mm layers).
+        plant: a plant following the `waam_sim_hw` protocol (default ThinWallPlant);
+            it is reset with `seed`.
+        finetune_options: keyword arguments of `waam_model.core.finetune.finetune`
+            (default: those of the model_adapter node); ``{'scope': 'none'}`` turns the
+            model's fine-tuning off.
+        feedback: measurement feedback of the model strategies (default: none, the
+            paper's controller); the measurement is the plant's surface
+            ``scanner_offset`` behind the torch, and the tail of a layer that it did not
+            reach is taken from the finished layer (as the scanner measures it after
+            arc off).  'rnn_adaptive' also learns the path feed-forward.
+        horizon: [N_dh, N_w] periods each output is predicted ahead (rnn_prediction's
+            ``prediction_horizon``; (1, 1) the paper's one step, 0 from the model's step
+            response, found again for every adapted model).
+        start_input: 'nominal' (u*, the paper) or 'model': each layer of a model strategy
+            starts from the current model inverted for the layer's mean targets
+            (rnn_prediction's ``layer_start_input``), ``start_regularisation`` its
+            ``layer_start_regularisation`` (None: core.horizon's default).
+    """
+    if start_input not in ('nominal', 'model'):
+        raise ValueError("start_input %r is invalid; allowed: 'model', 'nominal'"
+                         % (start_input,))
+    horizon_param = tuple(int(n) for n in horizon)
+    if len(horizon_param) != 2 or any(n < 0 or n > 50 for n in horizon_param):
+        raise ValueError('horizon %r is invalid; allowed: 2 integers in [0, 50]' % (horizon,))
+    from waam_sim_hw.core.build import run_open_loop_build
+    from waam_sim_hw.core.plant import ThinWallPlant
+    from waam_sim_hw.core.robot import RobotParams, SimRobot
+
+    cfg = config if config is not None else ControllerConfig()
+    plant = plant if plant is not None else ThinWallPlant.from_preset(None)
+    length = float(plant.length)
+    if planner is None:
+        planner = LayerPlanner(length=length, width=cfg.target[1])
+    w_star = planner.width
+    needs_model = strategy in ('rnn', 'rnn_adaptive')
+    if needs_model and model is None:
+        raise ValueError('strategy %r needs a model' % strategy)
+    ft_opts = {'lam': 0.01, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0,
+               'scope': 'offset', 'max_sensitivity_ratio': 2.0}
+    ft_opts.update(finetune_options or {})
+    u_nom = np.array(cfg.u_nominal, dtype=float)
+    period = cfg.period
+    strat = make_strategy(strategy, cfg, loglog=loglog)
+    predictor = _model_predictor(model) if needs_model else None
+    st_h = {'h': (1, 1)}
+
+    def new_horizon():
+        if predictor is not None and 0 in horizon_param:
+            from waam_model.core.horizon import rise_horizon
+            auto = rise_horizon(predictor, u_nom)
+            st_h['h'] = tuple(n if n > 0 else a for n, a in zip(horizon_param, auto))
+        elif predictor is not None:
+            st_h['h'] = horizon_param
+    new_horizon()
+    tracker = None
+    if needs_model:
+        from waam_model.core.context import ContextTracker
+        tracker = ContextTracker(model.inputs)
+        if tracker.empty:
+            tracker = None
+    mask = None
+    if needs_model and not all(model.outputs_active):
+        mask = tuple(model.outputs_active)   # an output the model does not predict: dropped
+    fb_cfg = feedback if feedback is not None else FeedbackConfig()
+    fb = LayerFeedback(fb_cfg, length) if needs_model and fb_cfg.active else None
+    ff_log: List[dict] = []
+    current_model = model
+    st = {'u_prev': u_nom, 'rows': [], 'layer': None, 'fallbacks': 0}
+    traces: List[LayerTrace] = []
+    heights: List[np.ndarray] = []
+    tune_log: List[dict] = []
+    reasons: Dict[str, int] = {}
+
+    def close_layer():
+        """Trace of the layer just built, from the plant's maps of it."""
+        if st['layer'] is None:
+            return
+        layer, direction = st['layer']
+        rows = st['rows']
+        s_grid, _ = plant.height_map()
+        dh_map = plant.layer_height_maps()[layer]
+        w_map = plant.layer_width_maps()[layer]
+        s = np.array([r[0] for r in rows])
+        y = np.stack([np.interp(s, s_grid, dh_map), np.interp(s, s_grid, w_map)], axis=1)
+        ctx = {}
+        if tracker is not None and rows:
+            c = np.array([r[4] for r in rows])
+            ctx = {n: c[:, j] for j, n in enumerate(tracker.names)}
+        traces.append(LayerTrace(layer, direction, s, np.array([r[1] for r in rows]), y,
+                                 np.array([r[2] for r in rows]),
+                                 np.array([r[3] for r in rows]), st['fallbacks'], ctx))
+        heights.append(plant.height_map()[1].copy())
+        if 'judge' in st:
+            judge(traces[-1])
+        if fb is not None:
+            # the scanner's view of the tail it had not reached while the arc was on
+            last = st.get('s_measured')
+            for s_k, y_k in zip(s, y):
+                if last is None or direction * (s_k - last) > 1e-9:
+                    fb.measure(float(s_k), y_k)
+            res = fb.finish_layer()
+            if res is not None:
+                ff_log.append(dict(res, layer=layer))
+
+    def adapt(trace: LayerTrace):
+        nonlocal current_model, predictor
+        if ft_opts.get('scope') == 'none':
+            return
+        from waam_model.core.dataset import Sequence
+        from waam_model.core.finetune import finetune
+        seq = Sequence('closed-loop', trace.layer, trace.direction, trace.s, trace.u, trace.y,
+                       trace.context)
+        res = finetune(current_model, [seq], reference=model, **ft_opts)
+        tune_log.append({'layer': trace.layer, 'accepted': bool(res.accepted),
+                         'err_old': float(res.err_old), 'err_new': float(res.err_new),
+                         'seconds': float(res.seconds), 'reason': res.reason})
+        if res.accepted:
+            st['judge'] = (current_model, res.model_new, tune_log[-1])
+            current_model = res.model_new
+            predictor = _model_predictor(current_model)
+            new_horizon()
+
+    def judge(trace: LayerTrace):
+        """Did the last accepted update predict this (the next) layer better than the
+        model it replaced? Both run free over the layer's inputs and context."""
+        old, new, entry = st.pop('judge')
+        from waam_model.core.dataset import Sequence
+        from waam_model.core.training import evaluate
+        seq = Sequence('closed-loop', trace.layer, trace.direction, trace.s, trace.u, trace.y,
+                       trace.context)
+        e_old, e_new = evaluate(old, [seq]), evaluate(new, [seq])
+        entry.update({'next_layer_mse_old': e_old['mse_norm'],
+                      'next_layer_mse_new': e_new['mse_norm'],
+                      'next_layer_mae_dh_old': e_old['mae_dh'],
+                      'next_layer_mae_dh_new': e_new['mae_dh'],
+                      'next_layer_improved': bool(e_new['mse_norm'] < e_old['mse_norm'])})
+
+    def input_fn(layer, k, s_now):
+        if k == 0:
+            close_layer()
+            if traces and strategy == 'rnn_adaptive':
+                adapt(traces[-1])
+            direction = 1 if layer % 2 == 0 else -1
+            st['layer'] = (layer, direction)
+            st['rows'], st['fallbacks'] = [], 0
+            s_map, h_map = plant.height_map()
+            st['prev'] = PreviousLayer(s_map, h_map, substrate=layer == 0)
+            u_start = u_nom
+            if predictor is not None and start_input == 'model':
+                from waam_model.core.horizon import layer_input
+                h_prev = np.zeros_like(h_map) if layer == 0 else h_map
+                dh = float(np.clip(np.mean(planner.target_height(layer, s_map) - h_prev),
+                                   1e-4, cfg.dh_max_target))
+                extra = ({} if start_regularisation is None
+                         else {'regularisation': float(start_regularisation)})
+                u_start = layer_input(predictor, (dh, w_star), cfg.u_min, cfg.u_max, length,
+                                      period, fallback=u_nom, **extra)
+            st['u_prev'] = np.array(strat.reset_layer(u_start), dtype=float)
+            if predictor is not None:
+                predictor.reset()
+            if tracker is not None:
+                prev = [(tr.s, tr.y[:, 0], tr.u[:, 0]) for tr in traces[-2:]]
+                tracker.start_layer(layer, direction, length,
+                                    prev[-1] if prev else None,
+                                    prev[-2] if len(prev) > 1 else None)
+            if fb is not None:
+                fb.start_layer(direction, learn=strategy == 'rnn_adaptive')
+                st['s_measured'] = None
+                st['s_start'] = s_now
+        layer_, direction = st['layer']
+        u_prev = st['u_prev']
+        prediction = None
+        h_dh = st_h['h'][0] if predictor is not None else 1
+        s_next = target_position(s_now, float(u_prev[0]), period, direction, length)
+        s_t = target_position(s_now, float(u_prev[0]), period * h_dh, direction, length)
+        c_now = c_next = None
+        if predictor is not None:
+            from waam_model.core.horizon import predict_ahead
+            if tracker is not None:
+                tracker.set_temperature(plant.temperature_proxy(s_now, direction))
+                c_now = tracker.vector(s_now).copy()
+                c_next = tracker.vector(s_next).copy()
+            if k > 0:
+                predictor.advance(u_prev, c_now)
+            prediction = predict_ahead(predictor, u_prev, c_next, st_h['h'])
+        corr = None
+        if fb is not None and prediction is not None:
+            if abs(s_now - st['s_start']) >= fb_cfg.scanner_offset:
+                s_m = s_now - direction * fb_cfg.scanner_offset
+                top, width, below = plant.surface(s_m)
+                fb.measure(s_m, (top - below, width))
+                st['s_measured'] = s_m
+            corr = fb.correction(s_t)
+            prediction = (np.asarray(prediction[0], dtype=float) + corr, prediction[1])
+        y_target = layer_target(planner, layer_, st['prev'], s_t, cfg.dh_max_target, w_star)
+        start = 0.0 if direction > 0 else length
+        out = strat.step(TickContext(u_prev=u_prev, y_target=y_target,
+                                     prediction=prediction, now=k * period,
+                                     path_fraction=abs(s_t - start) / length,
+                                     predicted_outputs=mask))
+        reasons[out.reason.value] = reasons.get(out.reason.value, 0) + 1
+        if out.reason.value != 'ok':
+            st['fallbacks'] += 1
+        u = np.array(out.u, dtype=float)
+        s_end = min(max(s_now + direction * float(u[0]) * period, 0.0), length)
+        if corr is not None:
+            fb.record(s_end, np.asarray(out.predicted_y, dtype=float) - corr, corr)
+        st['rows'].append((s_end, u, np.asarray(out.predicted_y, dtype=float),
+                           np.asarray(out.y_target, dtype=float), c_next))
+        st['u_prev'] = u
+        return float(u[0]), float(u[1])
+
+    run_open_loop_build(plant, SimRobot(RobotParams(length=length)), n_layers=n_layers, control_period=period,
+                        dwell=dwell, seed=seed, input_fn=input_fn)
+    close_layer()
+    s_grid = plant.height_map()[0]
+    stats = []
+    w_maps = plant.layer_width_maps()
+    for tr, h in zip(traces, heights):
+        w_map = w_maps[tr.layer]
+        laid = w_map > 0
+        stats.append(layer_statistics(
+            tr.layer, tr.direction, length, s_grid[laid], h[laid], w_map[laid],
+            tr.y[:, 0], tr.predicted[:, 0], tr.predicted[:, 1], (), tr.fallbacks,
+            edge_exclusion, period_width=tr.y[:, 1]))
+    return ClosedLoopResult(strategy, stats, build_summary(stats), traces, s_grid, heights,
+                            tune_log, reasons, ff_log)
+
+
+@dataclass
+class ModelLoopResponse:
+    """The controller run against its own model alone, with a constant target (SI units)."""
+
+    u: np.ndarray                # [T, 2] commands, m/s
+    predicted: np.ndarray        # [T, 2] the model's output for them, m
+    settling_time: float         # s until v_T stays within `band` of its final value
+    swing: float                 # m/s, peak-to-peak v_T after the first 2 s
+    crossings: int               # times v_T swings across its final value (beyond `band`)
+
+
+def model_loop_response(strategy: str, config: Optional[ControllerConfig], model,
+                        target=None, n_periods: int = 150,
+                        band: float = 1e-4) -> ModelLoopResponse:
+    """How the one-step controller and the model settle together, without the plant.
+
+    With a constant target (default: the config's [dh*, w*]) the loop of the strategy
+    ('rnn') and the model (reset to x0 = 0, started at u*) has no disturbance: what it
+    does is the damping that the regularisation, the step size and the rate limits give
+    this model. A lightly damped loop rings at the same frequency inside a build, where
+    the targets move; `waam offline` prints these figures next to the SDs so that a
+    setting can be judged before a build. `band` is in m/s (default 0.1 mm/s).
+    """
+    cfg = config if config is not None else ControllerConfig()
+    strat = make_strategy(strategy, cfg)
+    if not strat.needs_prediction:
+        raise ValueError('model_loop_response: strategy %r uses no model' % strategy)
+    predictor = _model_predictor(model)
+    y_target = np.asarray(cfg.target if target is None else target, dtype=float)
+    u = np.array(strat.reset_layer(np.array(cfg.u_nominal, dtype=float)), dtype=float)
+    predictor.reset()
+    us, ys = [], []
+    for k in range(int(n_periods)):
+        pred = predictor.predict(u) if k == 0 else predictor.step(u)
+        out = strat.step(TickContext(u_prev=u, y_target=y_target, prediction=pred,
+                                     now=k * cfg.period, path_fraction=k / n_periods,
+                                     predicted_outputs=tuple(model.outputs_active)))
+        u = np.array(out.u, dtype=float)
+        us.append(u)
+        ys.append(np.asarray(out.predicted_y, dtype=float))
+    us, ys = np.array(us), np.array(ys)
+    vt = us[:, 0]
+    outside = np.nonzero(np.abs(vt - vt[-1]) > band)[0]
+    settle = (outside[-1] + 1) * cfg.period if outside.size else 0.0
+    late = vt[min(int(round(2.0 / cfg.period)), len(vt) - 1):]
+    swing = float(np.ptp(late)) if late.size else 0.0
+    e = vt - vt[-1]
+    side = np.sign(e[np.abs(e) > band])
+    crossings = int(np.count_nonzero(np.diff(side) != 0)) if side.size > 1 else 0
+    return ModelLoopResponse(us, ys, float(settle), swing, crossings)
