@@ -65,3 +65,20 @@ def test_every_parameter_is_read_only_after_start_up(ros, module, cls, tmp_path)
         assert desc.read_only and desc.description, name
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             assert desc.floating_point_range or desc.integer_range, name
+
+
+@pytest.mark.parametrize('module, cls', NODES)
+def test_use_sim_time_is_fixed_at_start_up(ros, module, cls, tmp_path):
+    """A node on the wall clock cannot be switched to a sim clock that nobody publishes
+    (its timers and its watchdog would stand still), nor the other way round."""
+    from rclpy.parameter import Parameter
+    node_cls = getattr(importlib.import_module(module), cls)
+    params = {'use_sim_time': False}
+    if cls == 'ModelAdapter':
+        params['version_dir'] = str(tmp_path / 'versions')
+    node = ros.make(node_cls, params)
+    res = node.set_parameters([Parameter('use_sim_time', value=True)])[0]
+    assert not res.successful and 'fixed at start-up' in res.reason, res.reason
+    assert node.get_parameter('use_sim_time').value is False
+    assert not node.get_clock().ros_time_is_active
+

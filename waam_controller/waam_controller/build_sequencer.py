@@ -46,6 +46,11 @@ PATH_WAIT_S = 10.0
 #: result is a service response, and one lost on a loaded machine is sent again only when
 #: the client answers the writer's next heartbeat (Fast DDS: every 3 s)
 RESULT_LINGER_S = 4.0
+#: s (wall), the one deadline of the abort path of a node told to stop mid-build: the arc-off
+#: request and the plan's deactivation together, then the goal is aborted whatever answered
+#: (a power source that is going too turns its arc off on its own way out). With the linger
+#: it stays below what the graph gives the sequencer (waam_tools.graph.SEQUENCER_STOP_S).
+ABORT_DEADLINE_S = 2.0
 STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
 
 PARAMS = [
@@ -147,6 +152,7 @@ class BuildSequencer(Node):
                                     cancel_callback=lambda _: CancelResponse.ACCEPT)
         self._busy = False
         self._stopping = None       # the reason once the node is stopping (SIGINT)
+        self._abort_by = None       # time.monotonic() deadline of the abort path then
         self._ended_at = None       # time.monotonic() when the last build ended
         self._end_stamp = None
 
@@ -170,6 +176,7 @@ class BuildSequencer(Node):
         aborts its goal with `reason`. Returns the predicate 'no build is running any more',
         and after a graceful stop (SIGINT) 'the aborted goal's result has had
         RESULT_LINGER_S to reach its client' too."""
+        self._abort_by = time.monotonic() + ABORT_DEADLINE_S
         self._stopping = reason
         if not self._busy:
             return lambda: True
@@ -254,13 +261,34 @@ class BuildSequencer(Node):
                                    'runs without predictions (the controller falls back)')
 
     def _call(self, client, request):
-        if not client.wait_for_service(timeout_sec=min(5.0, self.p['service_timeout'])):
+        """The service's answer, or None. While the node stops, every call shares the one
+        deadline of the abort path (ABORT_DEADLINE_S) and waits for its answer within it."""
+        by = self._abort_by
+        if by is None:
+            find_s, answer_s = min(5.0, self.p['service_timeout']), self.p['service_timeout']
+        else:
+            find_s = answer_s = max(0.0, by - time.monotonic())
+        if not client.wait_for_service(timeout_sec=find_s):
             return None
         future = client.call_async(request)
-        if not self._wait(future.done, self.p['service_timeout']):
+        if by is None:
+            answered = self._wait(future.done, answer_s)
+        else:
+            answered = self._wait_until(future.done, by)
+        if not answered:
             client.remove_pending_request(future)
             return None
         return future.result()
+
+    @staticmethod
+    def _wait_until(predicate, deadline: float) -> bool:
+        """Poll `predicate` until true or time.monotonic() reaches `deadline` (not cut
+        short by the stop, unlike _wait)."""
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.01)
+        return predicate()
 
     def _arc(self, on: bool):
         return self._call(self._arc_client, SetBool.Request(data=on))

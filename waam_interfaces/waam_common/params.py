@@ -4,13 +4,16 @@ A node lists its parameters as `Param` entries. `declare_all` declares them with
 (so `ros2 param describe` shows the range), checks the values loaded from YAML or the command
 line, and raises `ParameterError` naming the parameter, the value and what is allowed. It also
 refuses keys in the parameter file that the node does not know, which would otherwise be
-silently ignored.
+silently ignored. Like the declared ones, `use_sim_time` (which rclpy declares for every
+node) is fixed at start-up: a change at run time is refused, so that nobody can swap the
+clock under a running node (its timers, its stamps, its watchdog).
 """
 from dataclasses import dataclass
 import math
 from typing import Any, Optional, Sequence
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.parameter import Parameter
 
 # Parameters every node accepts without declaring them itself.
@@ -119,8 +122,21 @@ def _check(p: Param, value: Any) -> None:
                                      % (p.name, value, p.allowed()))
 
 
+FIXED_AT_START = ('use_sim_time',)
+
+
+def _refuse_fixed(params) -> SetParametersResult:
+    for p in params:
+        if p.name in FIXED_AT_START:
+            return SetParametersResult(
+                successful=False, reason="parameter '%s' is fixed at start-up; restart the "
+                'node with the new value (YAML or -p)' % p.name)
+    return SetParametersResult(successful=True)
+
+
 def declare_all(node, spec: Sequence[Param]) -> dict:
-    """Declare and validate every parameter of `spec`; return {name: value}."""
+    """Declare and validate every parameter of `spec`; return {name: value}. From here on
+    `use_sim_time` cannot be changed either (see FIXED_AT_START)."""
     overrides = dict(getattr(node, '_parameter_overrides', {}))
     known = {p.name for p in spec} | _BUILTIN
     unknown = sorted(k for k in overrides if k not in known and not k.startswith('qos_overrides.'))
@@ -140,4 +156,6 @@ def declare_all(node, spec: Sequence[Param]) -> dict:
             node._parameter_overrides[p.name] = Parameter(p.name, value=value)
         node.declare_parameter(p.name, value, _descriptor(p))
         values[p.name] = value
+    # first in the chain: rclpy's time source never sees a refused change
+    node.add_on_set_parameters_callback(_refuse_fixed)
     return values

@@ -27,6 +27,6 @@
     arc_off_at_path_end: true  # arc off when torch_state reports the path end (arc_state reason 'path end')
     state_rate: 10.0  # Hz, republish rate of arc_state
     control_rate: 10.0  # Hz, control periods per second: wire_feed_state at each boundary, a process_command due in each while the arc burns
-    command_watchdog: 5  # control periods in a row with the arc on and no process_command before the arc is turned off (0: off)
+    command_watchdog: 5  # control periods in a row with the arc on and no process_command before the arc is turned off
     lockstep: false  # boundaries from the commands (a simulated cell in lockstep): the one stamped t_k + T once the command stamped t_k has been in force lockstep_window s
     lockstep_window: 0.1  # s (wall), how long a command is in force before the boundary that closes its period (lockstep; 1/control_rate: the feeder at real time)

@@ -7,4 +7,4 @@
     fault: false  # fault injection: a fault is active and arc on is refused
     state_rate: 10.0  # Hz, republish rate of arc_state (stand-alone)
     control_rate: 10.0  # Hz, control periods per second: a process_command is due in each while the arc burns (stand-alone)
-    command_watchdog: 5  # control periods in a row with the arc on and no process_command before the arc is turned off (stand-alone; 0: off; inside cell_sim, cell_sim's command_watchdog applies)
+    command_watchdog: 5  # control periods in a row with the arc on and no process_command before the arc is turned off (stand-alone; inside cell_sim, cell_sim's command_watchdog applies)

@@ -13,4 +13,4 @@
     runout_speed: 0.01  # m/s, torch speed of the run-out
     frame_id: 'waam_base'  # frame of the streamed states
     control_rate: 10.0  # Hz, control periods per second: a process_command is due in each while the torch moves under a command (stand-alone)
-    command_watchdog: 5  # control periods in a row without a process_command while the torch moves under one before the torch is stopped (stand-alone; 0: off; inside cell_sim, cell_sim's command_watchdog applies)
+    command_watchdog: 5  # control periods in a row without a process_command while the torch moves under one before the torch is stopped (stand-alone; inside cell_sim, cell_sim's command_watchdog applies)

@@ -8,4 +8,4 @@
     quantisation_step: 0.0001  # m/s, setpoint resolution (0: none)
     control_rate: 10.0  # Hz, rate of wire feed setpoints and reports
     reject_commands: false  # fault injection: ignore every command (hold)
-    command_watchdog: 5  # control periods in a row with the arc on and no process_command before the wire is stopped (stand-alone; 0: off; inside cell_sim, cell_sim's command_watchdog applies)
+    command_watchdog: 5  # control periods in a row with the arc on and no process_command before the wire is stopped (stand-alone; inside cell_sim, cell_sim's command_watchdog applies)

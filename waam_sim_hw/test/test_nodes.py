@@ -50,9 +50,10 @@ def test_feeder_bounds_and_quantisation(ros, commanded, applied, clipped):
 
 
 def test_robot_reaches_path_end_then_reverses(ros):
-    # one command drives the whole layer: no watchdog (test_watchdog.py has it)
+    # one command drives the whole layer: a watchdog far longer than the layer (test_watchdog.py
+    # tests it)
     ros.make(RobotStreaming, dict(WALL, feedback_rate=250.0, runout_length=0.002,
-                                  command_watchdog=0))
+                                  command_watchdog=10000))
     fake = ros.fake()
     states = _collect(fake, TorchState, 'torch_state', qos.STATE)
     plan = fake.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)

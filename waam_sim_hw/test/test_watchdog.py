@@ -130,9 +130,11 @@ def test_power_source_turns_the_arc_off_when_commands_stop(ros):
     assert after >= WATCH_S - 0.02, after           # it waited the watchdog time
 
 
-def test_power_source_watchdog_runs_on_the_sim_clock(ros):
-    """On sim time the watchdog counts sim seconds: a clock that stands still trips
-    nothing however long the wall time; a clock that runs trips it after 5 periods."""
+def test_power_source_watchdog_runs_on_the_sim_clock_and_the_wall_clock(ros):
+    """On sim time the watchdog counts sim seconds, and wall seconds whatever the sim clock
+    does: a clock that runs trips it after 5 periods of sim time; a clock that stands still
+    trips it after its wall limit (max(5 periods, WALL_MIN_NS))."""
+    from waam_sim_hw.core.watchdog import WALL_MIN_NS
     ros.make(PowerSource, {'use_sim_time': True, 'control_rate': RATE,
                            'command_watchdog': PERIODS})
     fake = ros.fake()
@@ -147,9 +149,6 @@ def test_power_source_watchdog_runs_on_the_sim_clock(ros):
     assert ros.spin_until(lambda: clock.get_subscription_count() > 0, 10.0)
     tick()
     _arc_on(ros, fake)
-    for _ in range(25):                              # 0.5 s of wall time, sim time stands
-        tick()
-    assert states[-1].arc_on
     start, steps = t[0], 0
     while states[-1].arc_on and steps < 50:
         tick(1.0 / RATE)
@@ -157,6 +156,52 @@ def test_power_source_watchdog_runs_on_the_sim_clock(ros):
     assert not states[-1].arc_on and states[-1].reason.startswith('watchdog:')
     # tripped after the watchdog time of sim time (one period to arm, one to see it)
     assert WATCH_S - 1e-9 <= t[0] - start <= WATCH_S + 3.0 / RATE, t[0] - start
+    # arc on again; the sim clock stands still from here on
+    n = len(states)
+    _arc_on(ros, fake)
+    assert ros.spin_until(lambda: len(states) > n and states[-1].arc_on, 10.0)
+    t_on = time.monotonic()
+    assert ros.spin_until(lambda: not states[-1].arc_on, WALL_MIN_NS * 1e-9 + SLACK_S + 1.0)
+    waited = time.monotonic() - t_on
+    assert states[-1].reason.startswith('watchdog:') and 'wall time' in states[-1].reason
+    assert WALL_MIN_NS * 1e-9 - 0.25 <= waited <= WALL_MIN_NS * 1e-9 + SLACK_S, waited
+
+
+def test_use_sim_time_change_on_a_running_power_source_is_refused(ros):
+    """`ros2 param set /power_source use_sim_time true` on a stand-alone power source on the
+    wall clock: the parameter service answers not successful, the clock stays the wall
+    clock, and the arc still goes off by the watchdog when the commands stop."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    node = ros.make(PowerSource, dict(WALL, control_rate=RATE, state_rate=50.0))
+    fake = ros.fake()
+    client = AsyncParameterClient(fake, 'power_source')
+    assert ros.spin_until(client.services_are_ready, 10.0)
+    future = client.set_parameters([Parameter('use_sim_time', value=True)])
+    assert ros.spin_until(future.done, 10.0)
+    res = future.result().results[0]
+    assert not res.successful and 'fixed at start-up' in res.reason, res.reason
+    assert not node.get_clock().ros_time_is_active
+    states = _collect(fake, ArcState, 'arc_state', qos.LATCHED)
+    cmd = Commander(ros, fake)
+    _arc_on(ros, fake)
+    cmd.run(3 * WATCH_S)
+    assert ros.spin_until(lambda: states and not states[-1].arc_on, WATCH_S + SLACK_S)
+    assert states[-1].reason.startswith('watchdog:'), states[-1].reason
+
+
+def test_timed_watchdog_trips_on_the_wall_clock_when_the_node_clock_stands():
+    from waam_sim_hw.core.watchdog import WALL_MIN_NS
+    w = CommandWatchdog(5, 100 * MS)
+    assert w.wall_limit_ns == WALL_MIN_NS
+    assert w.check(7 * MS, armed=True, wall_ns=0) is None
+    assert w.check(7 * MS, armed=True, wall_ns=WALL_MIN_NS - 1) is None
+    why = w.check(7 * MS, armed=True, wall_ns=WALL_MIN_NS)
+    assert why.startswith('watchdog: no process_command for 5 periods') and 'wall' in why
+    # a command restarts both counts; a long watchdog gets its own periods on the wall
+    w.commanded(7 * MS, 5 * WALL_MIN_NS)
+    assert w.check(7 * MS, armed=True, wall_ns=6 * WALL_MIN_NS - 1) is None
+    assert CommandWatchdog(50, 100 * MS).wall_limit_ns == 5 * WALL_MIN_NS
 
 
 def test_robot_stops_the_torch_when_commands_stop(ros):

@@ -69,8 +69,8 @@ PARAMS = [
     Param('lockstep', True, 'advance a control period only once its command arrived'),
     Param('lockstep_timeout', 2.0, 's (wall), how long to wait for a command', 0.001, 60.0),
     Param('command_watchdog', 5, 'control periods in a row with the arc on and no '
-          'process_command before the power source turns the arc off and the robot stops '
-          '(0: off)', 0, 10000),
+          'process_command before the power source turns the arc off and the robot stops',
+          1, 10000),
     Param('wait_for_processing', True, 'in lockstep, also wait until the bead geometry of '
           'period k-2 is out before simulating period k (no laser line is dropped)'),
     Param('hold_after_layer', 2.0, 's (sim) the clock may run after a layer ends before the '

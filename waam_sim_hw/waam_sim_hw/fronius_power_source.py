@@ -108,7 +108,7 @@ PARAMS = [
     Param('control_rate', 10.0, 'Hz, control periods per second: wire_feed_state at each '
           'boundary, a process_command due in each while the arc burns', 1.0, 100.0),
     Param('command_watchdog', 5, 'control periods in a row with the arc on and no '
-          'process_command before the arc is turned off (0: off)', 0, 10000),
+          'process_command before the arc is turned off', 1, 10000),
     Param('lockstep', False, 'boundaries from the commands (a simulated cell in lockstep): '
           'the one stamped t_k + T once the command stamped t_k has been in force '
           'lockstep_window s'),
@@ -192,6 +192,9 @@ class FroniusPowerSource(Node):
         self.create_timer(p['poll_period'], self._supervise,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(1.0 / p['control_rate'], self._tick)
+        # the watchdog on the steady clock: no node clock can stop it
+        self.create_timer(1.0 / p['control_rate'], self._watch,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(1.0 / p['state_rate'], self.publish_state)
         self.get_logger().info('Fronius TPS/i at %s:%d unit %d; register map (check it '
                                'against the unit):\n%s' % (p['host'], p['port'], p['unit_id'],
@@ -208,7 +211,7 @@ class FroniusPowerSource(Node):
             self._arc_off('path end')
 
     def _on_command(self, msg: ProcessCommand) -> None:
-        self.watchdog.commanded(self.get_clock().now().nanoseconds)
+        self.watchdog.commanded(self.get_clock().now().nanoseconds, time.monotonic_ns())
         self.stopped = False
         self.layer = msg.layer
         self.commanded = msg.wire_feed_rate
@@ -410,12 +413,15 @@ class FroniusPowerSource(Node):
         self.link.command(self.epoch, words)
 
     # --- the control period ---------------------------------------------------------------
-    def _tick(self) -> None:
-        now = self.get_clock().now()
-        why = self.watchdog.check(now.nanoseconds, self.arc_on and not self.stopped)
+    def _watch(self) -> None:
+        why = self.watchdog.check(self.get_clock().now().nanoseconds,
+                                  self.arc_on and not self.stopped, time.monotonic_ns())
         if why:
             self.stopped = True
             self._fault(why)
+
+    def _tick(self) -> None:
+        now = self.get_clock().now()
         if self.p['lockstep']:
             if not self.arc_on:      # the commands bring the boundaries while it burns
                 self.period_index = 0

@@ -9,6 +9,9 @@ with the arc on, a `process_command` is due every control period (`control_rate`
 `command_watchdog` periods without one it turns the arc off and publishes `arc_state` with
 the reason `watchdog: ...`. Inside `cell_sim` the simulator runs the watchdog instead.
 """
+import time
+
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import SetBool
 from waam_common import qos
@@ -27,8 +30,8 @@ PARAMS = [
     Param('control_rate', 10.0, 'Hz, control periods per second: a process_command is due '
           'in each while the arc burns (stand-alone)', 1.0, 100.0),
     Param('command_watchdog', 5, 'control periods in a row with the arc on and no '
-          'process_command before the arc is turned off (stand-alone; 0: off; inside '
-          "cell_sim, cell_sim's command_watchdog applies)", 0, 10000),
+          'process_command before the arc is turned off (stand-alone; inside '
+          "cell_sim, cell_sim's command_watchdog applies)", 1, 10000),
 ]
 
 
@@ -54,19 +57,22 @@ class PowerSource(Node):
                                      qos.CONTROL)
             self.create_timer(1.0 / p['state_rate'], self.publish_state)
             if self.watchdog.enabled:
-                self.create_timer(period_ns * 1e-9, self._watch)
+                # on the steady clock: no node clock (a sim clock that stands) stops it
+                self.create_timer(period_ns * 1e-9, self._watch,
+                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.publish_state()
 
     def _on_torch(self, msg: TorchState) -> None:
         self._torch = (msg.s, msg.direction, msg.path_length, msg.moving)
 
     def _on_command(self, msg: ProcessCommand) -> None:
-        self.watchdog.commanded(self.get_clock().now().nanoseconds)
+        self.watchdog.commanded(self.get_clock().now().nanoseconds, time.monotonic_ns())
 
     def _watch(self) -> None:
         """The watchdog (stand-alone): the arc goes off after `command_watchdog` control
         periods in a row without a process_command."""
-        why = self.watchdog.check(self.get_clock().now().nanoseconds, self.arc_on)
+        why = self.watchdog.check(self.get_clock().now().nanoseconds, self.arc_on,
+                                  time.monotonic_ns())
         if why:
             self.get_logger().error(why + ': arc off')
             self.arc_off(why)

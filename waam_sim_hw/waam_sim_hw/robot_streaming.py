@@ -12,7 +12,9 @@ the torch moves under a command, a `process_command` is due every control period
 setpoint 0) until the next command. Inside `cell_sim` the simulator runs the watchdog.
 """
 import math
+import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from waam_common import qos
@@ -41,8 +43,8 @@ PARAMS = [
     Param('control_rate', 10.0, 'Hz, control periods per second: a process_command is due '
           'in each while the torch moves under a command (stand-alone)', 1.0, 100.0),
     Param('command_watchdog', 5, 'control periods in a row without a process_command while '
-          'the torch moves under one before the torch is stopped (stand-alone; 0: off; inside '
-          "cell_sim, cell_sim's command_watchdog applies)", 0, 10000),
+          'the torch moves under one before the torch is stopped (stand-alone; inside '
+          "cell_sim, cell_sim's command_watchdog applies)", 1, 10000),
 ]
 
 
@@ -78,6 +80,9 @@ class RobotStreaming(Node):
                                      qos.CONTROL)
             self.create_subscription(LayerPlan, 'layer_plan', self.on_plan, qos.LATCHED)
             self.create_timer(self.period, self._tick)
+            if self.watchdog.enabled:   # steady clock: no node clock can stop it
+                self.create_timer(1.0 / p['control_rate'], self._watch,
+                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_plan(self, msg: LayerPlan) -> None:
         """Position the torch at the start of the planned layer (arc off)."""
@@ -101,7 +106,7 @@ class RobotStreaming(Node):
                                    % (v, self.robot.commanded_speed))
             return
         if not self._driven:
-            self.watchdog.commanded(self.get_clock().now().nanoseconds)
+            self.watchdog.commanded(self.get_clock().now().nanoseconds, time.monotonic_ns())
         moving = self.layer_active and msg.arc_on and msg.layer == self.layer
         self.robot.set_speed(min(v, self.robot.params.max_speed) if moving else 0.0)
 
@@ -163,12 +168,14 @@ class RobotStreaming(Node):
         m.at_path_end = self.layer_finished
         self._state_pub.publish(m)
 
-    def _tick(self) -> None:
+    def _watch(self) -> None:
         why = self.watchdog.check(self.get_clock().now().nanoseconds,
-                                  self.robot.commanded_speed > 0.0)
+                                  self.robot.commanded_speed > 0.0, time.monotonic_ns())
         if why:
             self.get_logger().error(why + ': torch stopped')
             self.robot.set_speed(0.0)
+
+    def _tick(self) -> None:
         self.advance(self.period)
         self.publish_state(self.get_clock().now().to_msg())
 

@@ -12,8 +12,11 @@ arc on (`arc_state`), a `process_command` is due every control period; after
 `command_watchdog` periods without one it stops the wire (applied feed 0, reported on
 `diagnostics`) until the next command. Inside `cell_sim` the simulator runs the watchdog.
 """
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from waam_common import qos
 from waam_common.frames import PATH_FRAME
@@ -31,8 +34,8 @@ PARAMS = [
     Param('control_rate', 10.0, 'Hz, rate of wire feed setpoints and reports', 1.0, 100.0),
     Param('reject_commands', False, 'fault injection: ignore every command (hold)'),
     Param('command_watchdog', 5, 'control periods in a row with the arc on and no '
-          'process_command before the wire is stopped (stand-alone; 0: off; inside cell_sim, '
-          "cell_sim's command_watchdog applies)", 0, 10000),
+          'process_command before the wire is stopped (stand-alone; inside cell_sim, '
+          "cell_sim's command_watchdog applies)", 1, 10000),
 ]
 
 
@@ -69,10 +72,13 @@ class WireFeedDriver(Node):
                                      qos.CONTROL)
             self.create_subscription(ArcState, 'arc_state', self._on_arc, qos.LATCHED)
             self.create_timer(1.0 / p['control_rate'], self._tick)
+            if self.watchdog.enabled:   # steady clock: no node clock can stop it
+                self.create_timer(1.0 / p['control_rate'], self._watch,
+                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_command(self, msg: ProcessCommand) -> None:
         if not self._driven:
-            self.watchdog.commanded(self.get_clock().now().nanoseconds)
+            self.watchdog.commanded(self.get_clock().now().nanoseconds, time.monotonic_ns())
         self.stopped = False
         if self.reject:
             self.ignored_commands += 1
@@ -140,12 +146,15 @@ class WireFeedDriver(Node):
             self.period_index = 0
         self.arc_on = msg.arc_on
 
-    def _tick(self) -> None:
-        now = self.get_clock().now()
-        why = self.watchdog.check(now.nanoseconds, self.arc_on and not self.stopped)
+    def _watch(self) -> None:
+        why = self.watchdog.check(self.get_clock().now().nanoseconds,
+                                  self.arc_on and not self.stopped, time.monotonic_ns())
         if why:
             self.stopped = True
             self._report(DiagnosticStatus.ERROR, why + ': wire stopped')
+
+    def _tick(self) -> None:
+        now = self.get_clock().now()
         self.publish_boundary(now.to_msg(), self.arc_on, self.period_index)
         self.feed_for_period(self.arc_on)
         self.period_index = self.period_index + 1 if self.arc_on else 0

@@ -54,6 +54,11 @@ RECORDER = NodeSpec('waam_controller', 'bag_recorder', ['waam_controller:bag_rec
 #: s, what Graph.stop gives the recorder after SIGINT before SIGKILL: it drains its backlog
 #: for up to bag_recorder.DRAIN_MAX_S (8 s) first
 RECORDER_STOP_S = 10.0
+SEQUENCER = 'build_sequencer'
+#: s, what Graph.stop gives the sequencer after SIGINT, before any other node is stopped:
+#: a running build turns the arc off and aborts its goal with the reason within
+#: build_sequencer.ABORT_DEADLINE_S (2 s), then stays RESULT_LINGER_S (4 s) for a lost result
+SEQUENCER_STOP_S = 8.0
 # Node names each process brings up (cell_sim composes the simulated hardware nodes).
 NODE_NAMES = {
     'cell_sim': ['cell_sim', 'robot_streaming', 'wire_feed_driver', 'power_source',
@@ -402,14 +407,23 @@ class Graph:
                 if p.poll() is not None and p.returncode != 0}
 
     def stop(self, timeout: float = 5.0) -> Dict[str, int]:
-        """SIGINT every process, wait, SIGKILL what is left; return the exit statuses. The
-        recorder is stopped last, once the others have ended, so that what they published
-        before the stop is in its queues and goes into the bag."""
+        """SIGINT every process, wait, SIGKILL what is left; return the exit statuses.
+
+        In three steps: the sequencer first, alone (SEQUENCER_STOP_S): a running build turns
+        the arc off and its goal ends with the reason while the cell is still there to
+        answer; then the other nodes (`timeout`); the recorder last, once the others have
+        ended, so that what they published before the stop is in its queues and goes into
+        the bag."""
         last = [RECORDER.name] if RECORDER.name in self.procs else []
-        first = [n for n in self.procs if n not in last]
-        end = time.monotonic() + timeout
-        for names in (first, last):
-            if names is last:   # its backlog written (bag_recorder.DRAIN_MAX_S, 8 s)
+        head = [SEQUENCER] if SEQUENCER in self.procs else []
+        middle = [n for n in self.procs if n not in last and n not in head]
+        end = time.monotonic()
+        for names in (head, middle, last):
+            if names is head:
+                end = time.monotonic() + SEQUENCER_STOP_S
+            elif names is middle:
+                end = time.monotonic() + timeout
+            else:   # its backlog written (bag_recorder.DRAIN_MAX_S, 8 s)
                 end = max(end, time.monotonic() + RECORDER_STOP_S)
             for name in names:
                 proc = self.procs[name]

@@ -7,14 +7,21 @@ torch, the wire feeder stops the wire). No ROS: the caller feeds it either way:
 
 - counted, one call of `missed_period()` per control period without a command (`cell_sim`,
   which steps the periods itself, in lockstep or free);
-- timed, `check(now_ns, armed)` on every tick of a timer of the node clock (the stand-alone
-  drivers; sim time, so a clock that stands still trips nothing): it trips when `periods`
-  control periods have passed since the later of the last command and the moment the watch
-  was armed (the arc went on, the torch started).
+- timed, `check(now_ns, armed, wall_ns)` on every tick of a timer on the steady clock (the
+  stand-alone drivers): it trips when `periods` control periods of the node clock have
+  passed since the later of the last command and the moment the watch was armed (the arc
+  went on, the torch started), or, whatever the node clock does, when `wall_limit_ns` of
+  monotonic wall time have: a sim clock that stands still (or a node switched to a clock
+  that does not run) cannot keep the arc burning longer than that.
 
-Either way `commanded(now_ns)` registers a command.
+Either way `commanded(now_ns, wall_ns)` registers a command.
 """
 from typing import Optional
+
+#: ns, the least monotonic wall time a timed watchdog allows without a command: its
+#: `periods` control periods, but never less than this (a simulation running slower than
+#: real time sends its commands further apart in wall time).
+WALL_MIN_NS = 1_000_000_000
 
 
 def watchdog_reason(periods: int, what: str = 'with the arc on') -> str:
@@ -35,17 +42,22 @@ class CommandWatchdog:
         self.what = what
         self.missed = 0             # counted: periods in a row without a command
         self._since_ns = None       # timed: last command, or when the watch was armed
+        self._since_wall = None     # the same on the monotonic wall clock
+        self.wall_limit_ns = max(self.periods * self.period_ns, WALL_MIN_NS)
         self.trips = 0
 
     @property
     def enabled(self) -> bool:
         return self.periods > 0
 
-    def commanded(self, now_ns: Optional[int] = None) -> None:
-        """A process_command arrived (at `now_ns` on the node clock, timed use)."""
+    def commanded(self, now_ns: Optional[int] = None, wall_ns: Optional[int] = None) -> None:
+        """A process_command arrived (at `now_ns` on the node clock and `wall_ns` on the
+        monotonic clock, timed use)."""
         self.missed = 0
         if now_ns is not None:
             self._since_ns = now_ns
+        if wall_ns is not None:
+            self._since_wall = wall_ns
 
     def missed_period(self) -> Optional[str]:
         """Counted use: one more control period with the arc on and no command. Returns the
@@ -57,19 +69,28 @@ class CommandWatchdog:
             return watchdog_reason(n, self.what)
         return None
 
-    def check(self, now_ns: int, armed: bool) -> Optional[str]:
+    def check(self, now_ns: int, armed: bool, wall_ns: Optional[int] = None) -> Optional[str]:
         """Timed use, on every tick: `armed` says whether a command is due (the arc is on,
-        the torch moves under a command). Returns the reason if the watchdog trips now (the
-        count then starts again), else None. A clock that steps back restarts the count."""
+        the torch moves under a command), `wall_ns` is the monotonic clock. Returns the
+        reason if the watchdog trips now (the count then starts again), else None. A node
+        clock that steps back restarts its count; the wall count goes on."""
         if not (armed and self.enabled):
-            self._since_ns = None
+            self._since_ns = self._since_wall = None
             return None
+        if wall_ns is not None:
+            if self._since_wall is None:
+                self._since_wall = wall_ns
+            elif wall_ns - self._since_wall >= self.wall_limit_ns:
+                self._since_ns = self._since_wall = None
+                self.trips += 1
+                return watchdog_reason(self.periods, self.what) + \
+                    ' (%.1f s of wall time)' % (self.wall_limit_ns * 1e-9)
         if self._since_ns is None or now_ns < self._since_ns:
             self._since_ns = now_ns
             return None
         missed = (now_ns - self._since_ns) // self.period_ns
         if missed >= self.periods:
-            self._since_ns = None
+            self._since_ns = self._since_wall = None
             self.trips += 1
             return watchdog_reason(missed, self.what)
         return None
