@@ -39,13 +39,12 @@ from waam_model.core.loglog import LogLogModel
 from waam_model.defaults import DEFAULT_LOGLOG, resolve
 
 from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
+from waam_controller.core.period import ControlPeriod
 from waam_controller.core.qp import ControllerConfig
-from waam_controller.core.safety import Reason
-from waam_controller.core.strategies import make_strategy, ProgramStrategy, TickContext
-from waam_controller.core.targets import (check_plan, increment_target, PreviousLayer,
-                                          target_position)
+from waam_controller.core.strategies import make_strategy, PLAN_STRATEGIES, ProgramStrategy
+from waam_controller.core.targets import check_plan, increment_target, PreviousLayer
 
-STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
+STRATEGIES = PLAN_STRATEGIES
 
 PARAMS = [
     Param('strategy', 'rnn', 'strategy used when the layer plan names none', choices=STRATEGIES),
@@ -135,7 +134,9 @@ class GeometryController(Node):
         self._early = None
         self._model_seen = False
         self._announced = None          # the ModelInfo a prediction node announced
-        self.u_start = np.array(self.config.u_nominal, dtype=float)
+        # the period's glue (u_{k-1}, layer start, target position, feedback), shared with
+        # the in-process loop of waam_tools
+        self.core = ControlPeriod(self.config, self.period)
         self._cmd_pub = self.create_publisher(ProcessCommand, 'process_command',
                                               qos.CONTROL_RECORD)
         self._step_pub = self.create_publisher(ControlStep, 'control_step', qos.CONTROL_RECORD)
@@ -197,12 +198,15 @@ class GeometryController(Node):
                 self.get_logger().error('layer %d: bad input program (%s): holding u*'
                                         % (msg.layer, err))
                 self.strategy = make_strategy('baseline', self.config)
-            self.u_start = self.strategy.reset_layer()
+            u_start = None
         else:
             self.strategy = make_strategy(name, self.config, loglog=self.loglog)
-            self.u_start = self.strategy.reset_layer(self.config.u_nominal)
+            u_start = self.config.u_nominal
         self.last_command = None
         self._start_feedback(msg, name)
+        self.core.start_layer(self.strategy, msg.layer, msg.direction, msg.path_length,
+                              self._target, u_start,
+                              self.feedback if self._fb_layer == msg.layer else None)
         if self._early is not None and self._early.layer == msg.layer:
             self.on_boundary(self._early)
 
@@ -272,11 +276,7 @@ class GeometryController(Node):
         t_ns = to_ns(msg.header.stamp)
         if self._pending is not None and self._pending[0] < t_ns:
             self._tick()  # the previous period's prediction never came: answer it now
-        if msg.period == 0 or self.last_command is None:
-            u_prev = np.array(self.u_start, dtype=float)
-        else:
-            u_prev = np.array([self.last_command.torch_speed, msg.applied])
-        self._pending = (t_ns, msg.period, u_prev)
+        self._pending = (t_ns, msg.period, self.core.u_previous(msg.period, msg.applied))
         if not self.strategy.needs_prediction or t_ns in self._predictions \
                 or self.no_model_announced():
             self._tick()
@@ -310,43 +310,30 @@ class GeometryController(Node):
         self._disarm()
         plan = self.plan
         pred = self._predictions.get(t_ns)
-        prediction, age, version = None, math.inf, 0
+        prediction, age, version, u_pred = None, math.inf, 0, None
         horizon = 1
         if pred is not None and pred.valid:
             prediction = (np.array(pred.free_response), np.array(pred.jacobian).reshape(2, 2))
             age, version = 0.0, pred.model_version
             self._check_mask(pred)
+            # dh* where the torch will be when the predicted dh is laid (horizon periods on)
             horizon = min(max(int(pred.horizon[0]), 1), MAX_TARGET_HORIZON)
-            if k == 0 and self.strategy.needs_prediction:
-                u_prev = self._layer_start(pred, u_prev)
+            u_pred = np.array(pred.input_applied, dtype=float)
         elif self._predictions:
             age = (t_ns - max(self._predictions)) * 1e-9
         for queued in drain(self._torch_sub, 100):  # a torch state queued behind this tick
             self.torch = queued
         s_now = self.torch.s if self.torch is not None else (
             0.0 if plan.direction >= 0 else plan.path_length)
-        # dh* where the torch will be when the predicted dh is laid (horizon periods on)
-        s_target = target_position(s_now, float(u_prev[0]), self.period * horizon,
-                                   1 if plan.direction >= 0 else -1, plan.path_length)
-        y_target = self._target(s_target)
-        start = 0.0 if plan.direction >= 0 else plan.path_length
-        corr = None
-        fb = self.feedback if self._fb_layer == plan.layer else None
-        if fb is not None and prediction is not None and self.strategy.needs_prediction:
-            corr = fb.correction(s_target)
-            prediction = (prediction[0] + corr, prediction[1])
-        ctx = TickContext(u_prev=u_prev, y_target=y_target, prediction=prediction,
-                          prediction_age_s=age, now=t_ns * 1e-9,
-                          model_available=((self._model_seen or self.model_announced()
-                                            or not self.strategy.needs_prediction)
-                                           and not (self.no_model_announced()
-                                                    and pred is None)),
-                          path_fraction=abs(s_target - start) / plan.path_length,
-                          predicted_outputs=self._mask)
-        out = self.strategy.step(ctx)
-        if corr is not None and out.reason is Reason.OK:
-            fb.record(float(s_target), out.predicted_y - corr, corr)
-        fell_back = out.reason is not Reason.OK
+        res = self.core.step(
+            k, s_now, prediction, horizon, prediction_input=u_pred, prediction_age_s=age,
+            now=t_ns * 1e-9,
+            model_available=((self._model_seen or self.model_announced()
+                              or not self.strategy.needs_prediction)
+                             and not (self.no_model_announced() and pred is None)),
+            predicted_outputs=self._mask, u_prev=u_prev)
+        out, s_target, u_prev = res.out, res.s_target, res.u_prev
+        fell_back = res.fell_back
         cmd = ProcessCommand()
         cmd.header.stamp = to_stamp(t_ns * 1e-9)
         cmd.header.frame_id = PATH_FRAME
@@ -376,18 +363,6 @@ class GeometryController(Node):
         if fell_back:
             self.fallbacks[out.reason.value] = self.fallbacks.get(out.reason.value, 0) + 1
             self._report(step)
-
-    def _layer_start(self, pred: ModelPrediction, u_prev: np.ndarray) -> np.ndarray:
-        """Period 0: the input the prediction was made about (the prediction node's layer
-        start input) when it lies in the input box; otherwise (not finite, outside the box,
-        unset by an older publisher) the layer's start command."""
-        u = np.array(pred.input_applied, dtype=float)
-        if u.shape != (2,) or not np.all(np.isfinite(u)) or \
-                np.any(u < self.config.u_min) or np.any(u > self.config.u_max):
-            return u_prev
-        if not np.allclose(u, u_prev, rtol=0.0, atol=1e-9):
-            self.u_start = self.strategy.reset_layer(u)
-        return np.array(self.u_start, dtype=float)
 
     def _check_mask(self, pred: ModelPrediction) -> None:
         mask = tuple(not bool(x) for x in pred.output_not_predicted)

@@ -40,6 +40,8 @@ __all__ = [
     'ConstantStrategy',
     'LogLogStrategy',
     'PredictiveStrategy',
+    'MODEL_STRATEGIES',
+    'PLAN_STRATEGIES',
     'STRATEGY_NAMES',
     'StepOutput',
     'Strategy',
@@ -47,7 +49,13 @@ __all__ = [
     'make_strategy',
 ]
 
-STRATEGY_NAMES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')  # ProgramStrategy: campaigns
+#: the strategies of the paper's comparison, in its order
+STRATEGY_NAMES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+#: the strategies that learn a process model (the model strategies)
+MODEL_STRATEGIES = ('rnn', 'rnn_adaptive')
+#: what a layer plan or a build goal may name: those and the open-loop input program of
+#: data campaigns (ProgramStrategy)
+PLAN_STRATEGIES = STRATEGY_NAMES + ('program',)
 
 
 def _nan(*shape) -> np.ndarray:

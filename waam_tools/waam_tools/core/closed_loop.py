@@ -14,8 +14,9 @@
 
 """Closed-loop builds in process: plant, model, strategy and fine-tuning, no ROS.
 
-The same per-tick law as the node graph (`geometry_controller` with `rnn_prediction`),
-with the plant of `waam_sim_hw` stepped directly, so a controller can be tuned and the
+The same control period as the node graph (`geometry_controller` with `rnn_prediction`:
+both run it through `waam_controller.core.period.ControlPeriod`), with the plant of
+`waam_sim_hw` stepped directly, so a controller can be tuned and the
 strategies compared in seconds rather than minutes:
 
 - layer i: the prediction state is reset at arc on (x_0 = 0), the strategy is reset to
@@ -41,9 +42,10 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
+from waam_controller.core.period import ControlPeriod
 from waam_controller.core.qp import ControllerConfig
 from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
-from waam_controller.core.strategies import make_strategy, TickContext
+from waam_controller.core.strategies import make_strategy, MODEL_STRATEGIES, TickContext
 from waam_controller.core.targets import layer_target, LayerPlanner, PreviousLayer, target_position
 
 __all__ = ['ClosedLoopResult', 'LayerTrace', 'simulate_build']
@@ -136,7 +138,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     if planner is None:
         planner = LayerPlanner(length=length, width=cfg.target[1])
     w_star = planner.width
-    needs_model = strategy in ('rnn', 'rnn_adaptive')
+    needs_model = strategy in MODEL_STRATEGIES
     if needs_model and model is None:
         raise ValueError('strategy %r needs a model' % strategy)
     ft_opts = {'lam': 0.01, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0,
@@ -145,6 +147,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     u_nom = np.array(cfg.u_nominal, dtype=float)
     period = cfg.period
     strat = make_strategy(strategy, cfg, loglog=loglog)
+    core = ControlPeriod(cfg, period)
     predictor = _model_predictor(model) if needs_model else None
     st_h = {'h': (1, 1)}
 
@@ -169,7 +172,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     fb = LayerFeedback(fb_cfg, length) if needs_model and fb_cfg.active else None
     ff_log: List[dict] = []
     current_model = model
-    st = {'u_prev': u_nom, 'rows': [], 'layer': None, 'fallbacks': 0}
+    st = {'rows': [], 'layer': None, 'fallbacks': 0}
     traces: List[LayerTrace] = []
     heights: List[np.ndarray] = []
     tune_log: List[dict] = []
@@ -248,7 +251,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             st['layer'] = (layer, direction)
             st['rows'], st['fallbacks'] = [], 0
             s_map, h_map = plant.height_map()
-            st['prev'] = PreviousLayer(s_map, h_map, substrate=layer == 0)
+            prev_layer = PreviousLayer(s_map, h_map, substrate=layer == 0)
             u_start = u_nom
             if predictor is not None and start_input == 'model':
                 from waam_model.core.horizon import layer_input
@@ -259,7 +262,14 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                          else {'regularisation': float(start_regularisation)})
                 u_start = layer_input(predictor, (dh, w_star), cfg.u_min, cfg.u_max, length,
                                       period, fallback=u_nom, **extra)
-            st['u_prev'] = np.array(strat.reset_layer(u_start), dtype=float)
+            if fb is not None:
+                fb.start_layer(direction, learn=strategy == 'rnn_adaptive')
+                st['s_measured'] = None
+                st['s_start'] = s_now
+            core.start_layer(strat, layer, direction, length,
+                             lambda s, i=layer, prev=prev_layer: layer_target(
+                                 planner, i, prev, s, cfg.dh_max_target, w_star),
+                             u_start, fb)
             if predictor is not None:
                 predictor.reset()
             if tracker is not None:
@@ -267,16 +277,11 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                 tracker.start_layer(layer, direction, length,
                                     prev[-1] if prev else None,
                                     prev[-2] if len(prev) > 1 else None)
-            if fb is not None:
-                fb.start_layer(direction, learn=strategy == 'rnn_adaptive')
-                st['s_measured'] = None
-                st['s_start'] = s_now
         layer_, direction = st['layer']
-        u_prev = st['u_prev']
+        u_prev = core.u_previous(k)
         prediction = None
         h_dh = st_h['h'][0] if predictor is not None else 1
         s_next = target_position(s_now, float(u_prev[0]), period, direction, length)
-        s_t = target_position(s_now, float(u_prev[0]), period * h_dh, direction, length)
         c_now = c_next = None
         if predictor is not None:
             from waam_model.core.horizon import predict_ahead
@@ -287,31 +292,23 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             if k > 0:
                 predictor.advance(u_prev, c_now)
             prediction = predict_ahead(predictor, u_prev, c_next, st_h['h'])
-        corr = None
         if fb is not None and prediction is not None:
+            # the scanner's measurement `scanner_offset` behind the torch
             if abs(s_now - st['s_start']) >= fb_cfg.scanner_offset:
                 s_m = s_now - direction * fb_cfg.scanner_offset
                 top, width, below = plant.surface(s_m)
                 fb.measure(s_m, (top - below, width))
                 st['s_measured'] = s_m
-            corr = fb.correction(s_t)
-            prediction = (np.asarray(prediction[0], dtype=float) + corr, prediction[1])
-        y_target = layer_target(planner, layer_, st['prev'], s_t, cfg.dh_max_target, w_star)
-        start = 0.0 if direction > 0 else length
-        out = strat.step(TickContext(u_prev=u_prev, y_target=y_target,
-                                     prediction=prediction, now=k * period,
-                                     path_fraction=abs(s_t - start) / length,
-                                     predicted_outputs=mask))
+        res = core.step(k, s_now, prediction, h_dh, now=k * period, predicted_outputs=mask,
+                        u_prev=u_prev)
+        out = res.out
         reasons[out.reason.value] = reasons.get(out.reason.value, 0) + 1
-        if out.reason.value != 'ok':
+        if res.fell_back:
             st['fallbacks'] += 1
         u = np.array(out.u, dtype=float)
         s_end = min(max(s_now + direction * float(u[0]) * period, 0.0), length)
-        if corr is not None:
-            fb.record(s_end, np.asarray(out.predicted_y, dtype=float) - corr, corr)
         st['rows'].append((s_end, u, np.asarray(out.predicted_y, dtype=float),
                            np.asarray(out.y_target, dtype=float), c_next))
-        st['u_prev'] = u
         return float(u[0]), float(u[1])
 
     run_open_loop_build(plant, SimRobot(RobotParams(length=length)), n_layers=n_layers, control_period=period,
