@@ -35,6 +35,7 @@ from waam_interfaces.msg import (ArcState, BeadGeometry, ControlStep, LayerPlan,
 from waam_interfaces.srv import FineTune
 
 from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
+from waam_controller.core.strategies import MODEL_STRATEGIES, PLAN_STRATEGIES
 from waam_controller.core.targets import LayerPlanner, PreviousLayer
 
 #: s (wall) after the graph shows the prediction path: the middleware completes each match
@@ -51,7 +52,7 @@ RESULT_LINGER_S = 4.0
 #: (a power source that is going too turns its arc off on its own way out). With the linger
 #: it stays below what the graph gives the sequencer (waam_tools.graph.SEQUENCER_STOP_S).
 ABORT_DEADLINE_S = 2.0
-STRATEGIES = ('baseline', 'loglog', 'rnn', 'rnn_adaptive', 'program')
+STRATEGIES = PLAN_STRATEGIES
 
 PARAMS = [
     Param('strategy', 'baseline', 'strategy when the goal names none', choices=STRATEGIES),
@@ -368,7 +369,7 @@ class BuildSequencer(Node):
         if not self._wait(lambda: 'geometry_controller' in self._nodes_on(
                 self._plan_pub.topic_name), 10.0, goal_handle):
             self.get_logger().warn('no geometry_controller listens to the layer plan yet')
-        if strategy in ('rnn', 'rnn_adaptive'):
+        if strategy in MODEL_STRATEGIES:
             self._wait_prediction_path(goal_handle)
         for i in range(first, n_layers):
             direction = planner.direction(i)

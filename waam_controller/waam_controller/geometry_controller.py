@@ -41,7 +41,8 @@ from waam_model.defaults import DEFAULT_LOGLOG, resolve
 from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
 from waam_controller.core.period import ControlPeriod
 from waam_controller.core.qp import ControllerConfig
-from waam_controller.core.strategies import make_strategy, PLAN_STRATEGIES, ProgramStrategy
+from waam_controller.core.strategies import (make_strategy, MODEL_STRATEGIES, PLAN_STRATEGIES,
+                                             ProgramStrategy)
 from waam_controller.core.targets import check_plan, increment_target, PreviousLayer
 
 STRATEGIES = PLAN_STRATEGIES
@@ -212,7 +213,7 @@ class GeometryController(Node):
 
     def _start_feedback(self, plan: LayerPlan, name: str) -> None:
         """Close the previous layer's feedback (learning from it) and open this one's."""
-        if not self.fb_config.active or name not in ('rnn', 'rnn_adaptive'):
+        if not self.fb_config.active or name not in MODEL_STRATEGIES:
             self._fb_layer = None
             return
         if self.feedback is not None and self._fb_layer is not None \

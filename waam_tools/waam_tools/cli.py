@@ -22,10 +22,11 @@ import signal
 import sys
 import time
 
+from waam_controller.core.strategies import STRATEGY_NAMES
 from waam_tools.build_client import _fmt, MM, run_build_goal
 from waam_tools.build_client import wait_recorder  # noqa: F401 -- callers import it here
 from waam_tools.graph import (bringup_graph, check_namespace, describe_overrides,
-                                   Graph, NODE_NAMES, POWER_SOURCES)
+                              Graph, NODE_NAMES, POWER_SOURCES)
 
 
 def _domain_env(args) -> dict:
@@ -256,7 +257,7 @@ def _campaign_in_process(args, run_dir: str, walls) -> int:
     return 0
 
 
-STRATEGY_ORDER = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+STRATEGY_ORDER = STRATEGY_NAMES
 
 
 def cmd_experiment(args) -> int:
@@ -338,7 +339,7 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('build', help='one build of a thin wall through the node graph')
     _graph_args(p)
     p.add_argument('--strategy', default='baseline',
-                   choices=('baseline', 'loglog', 'rnn', 'rnn_adaptive'))
+                   choices=STRATEGY_NAMES)
     p.add_argument('--layers', type=int, default=25, help='layers to print')
     p.add_argument('--dwell', type=float, default=45.0, help='s, inter-layer wait (sim time)')
     p.add_argument('--build-id', default='', help='identifier of the build')

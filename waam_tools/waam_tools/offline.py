@@ -139,7 +139,8 @@ def cmd_offline(args) -> int:
         print('waam offline: %s' % bad_arg, file=sys.stderr)
         return 2
     strategies = [s.strip() for s in args.strategies.split(',') if s.strip()]
-    allowed_strategies = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+    from waam_controller.core.strategies import STRATEGY_NAMES
+    allowed_strategies = STRATEGY_NAMES
     bad = [s for s in strategies if s not in allowed_strategies]
     if bad or not strategies:
         print('waam offline: unknown strategies %s; allowed: %s'

@@ -11,11 +11,9 @@ warning; a bag that cannot be read is refused with a clear error.
 import importlib
 import sys
 import time
-from pathlib import Path
 
-from rosbags.highlevel import AnyReader
 
-from waam_common.bag_types import waam_typestore
+from waam_common.bags import open_bag, READ_ERRORS
 
 # Not replayed by default: the clock is regenerated, and these are the graph's own (also
 # under a namespace: /cellA/clock).
@@ -34,9 +32,8 @@ def message_class(type_name: str):
 def plan_replay(path: str, topics=None, exclude=DEFAULT_EXCLUDE, remaps=None):
     """Open the bag; return (reader, {topic: (out_topic, class, type)}, skipped dict)."""
     try:
-        reader = AnyReader([Path(path)], default_typestore=waam_typestore())
-        reader.open()
-    except Exception as err:  # rosbags raises several types for unreadable bags
+        reader = open_bag(path)
+    except READ_ERRORS as err:
         raise BagError('cannot open bag %s: %s' % (path, err))
     remaps = remaps or {}
     plan, skipped = {}, {}

@@ -319,23 +319,6 @@ def _as_quad(x):
     return None
 
 
-def _osqp_solver(prob):
-    """The extension solver object inside an osqp.OSQP set up by this module, or None.
-
-    osqp.OSQP.update and .solve are thin Python layers over this object (the data go
-    through unchanged, l and u clipped to +-OSQP_INFTY), but they cost about 20 us per
-    tick in argument handling, a derivative cache and a namespace of every info field;
-    the per-tick path calls the object itself, with the same data in the same order.
-    """
-    solver = getattr(prob, '_solver', None)
-    settings = getattr(prob, 'settings', None)
-    needed = ('update_data_vec', 'update_data_mat', 'update_settings', 'solve', 'info',
-              'solution')
-    if solver is None or settings is None or not all(hasattr(solver, n) for n in needed):
-        return None
-    return solver
-
-
 class OneStepQP:
     """The paper's one-step-ahead QP, set up once in OSQP and updated every tick.
 
@@ -390,22 +373,13 @@ class OneStepQP:
         self.solve_count = 0
         self.fail_count = 0
         self.last_result: Optional[QPResult] = None
-        # Per-tick data as floats (the same numbers as the arrays above) and the arrays
-        # handed to OSQP, allocated once and filled in place.
+        # per-tick data as floats (the same numbers as the arrays above)
         self._w2_f = tuple(self._W2.tolist())
         self._lam_f = tuple(self._lam.tolist())
         self._box_mm_f = tuple(tuple(b.tolist()) for b in
                                (self._du_max, self._u_min, self._u_max))
         self._box_si_f = tuple(tuple(b.tolist()) for b in self._si_box)
         self._vpd_f = None if c.vpd_band is None else tuple(float(v) for v in c.vpd_band)
-        inf = float(self._prob.constant('OSQP_INFTY'))
-        self._osqp_inf = inf
-        self._Px = np.empty(3)
-        self._q = np.empty(2)
-        self._l = np.full(self._m, -inf)  # the VPD rows' constant sides stay at -+inf
-        self._u = np.full(self._m, inf)
-        self._fast_prob = self._prob
-        self._solver = _osqp_solver(self._prob)
 
     @property
     def P_nnz(self) -> int:
@@ -458,14 +432,7 @@ class OneStepQP:
 
     def _set_polishing(self, on: bool) -> None:
         if on != self._polishing:
-            if self._prob is self._fast_prob and self._solver is not None:
-                # What osqp.OSQP.update_settings(polishing=on) does, without its loop
-                # over every settings name.
-                settings = self._prob.settings
-                settings.polishing = on
-                self._prob.raises_error(self._solver.update_settings, settings)
-            else:
-                self._prob.update_settings(polishing=on)
+            self._prob.update_settings(polishing=on)
             self._polishing = on
 
     @staticmethod
@@ -575,35 +542,17 @@ class OneStepQP:
                     interior = (isfinite(a0) and isfinite(a1)
                                 and b0 + m < a0 and a1 < b1 - m)
         self._set_polishing(not interior)
-        solver = self._solver if self._prob is self._fast_prob else None
-        if solver is not None:
-            Px, q, lv, uv = self._Px, self._q, self._l, self._u
-            Px[0], Px[1], Px[2] = p0, p1, p2
-            q[0], q[1] = q0, q1
-            lv[0], lv[1] = lo0, lo1
-            uv[0], uv[1] = hi0, hi1
-            if vpd is not None:  # osqp.OSQP.update clips l and u to +-OSQP_INFTY
-                inf = self._osqp_inf
-                lv[2] = b0 if b0 > -inf else -inf
-                uv[3] = b1 if b1 < inf else inf
-            solver.update_data_vec(q, lv, uv)
-            solver.update_data_mat(Px, None, None, None)
-            solver.solve()
-            info = solver.info
-            status = str(info.status)
-            iters = int(info.iter)
-            x = solver.solution.x
+        # OSQP's public interface: new data in, solve, the status checked below
+        if vpd is None:
+            lv, uv = np.array([lo0, lo1]), np.array([hi0, hi1])
         else:
-            if vpd is None:
-                lv, uv = np.array([lo0, lo1]), np.array([hi0, hi1])
-            else:
-                lv = np.array([lo0, lo1, b0, -np.inf])
-                uv = np.array([hi0, hi1, np.inf, b1])
-            self._prob.update(Px=np.array([p0, p1, p2]), q=np.array([q0, q1]), l=lv, u=uv)
-            res = self._prob.solve(raise_error=False)
-            status = str(res.info.status)
-            iters = int(res.info.iter)
-            x = res.x
+            lv = np.array([lo0, lo1, b0, -np.inf])
+            uv = np.array([hi0, hi1, np.inf, b1])
+        self._prob.update(Px=np.array([p0, p1, p2]), q=np.array([q0, q1]), l=lv, u=uv)
+        res = self._prob.solve(raise_error=False)
+        status = str(res.info.status)
+        iters = int(res.info.iter)
+        x = res.x
         x = np.asarray(x, dtype=float)
         if status not in OK_STATUSES or x.shape != (2,):
             xs = None

@@ -21,16 +21,10 @@ is skipped. Messages are deserialised with the definitions stored in the bag, or
 
 import os
 from pathlib import Path
-import sqlite3
-import struct
 from typing import Dict, Iterable, List, Tuple, Union
 
 import numpy as np
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag2 import ReaderError
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
-from waam_common.bag_types import waam_typestore
+from waam_common.bags import find_bags, is_bag, open_bag, READ_ERRORS  # noqa: F401 (find_bags re-exported)
 
 from ..core.dataset import read_csv, Sequence
 
@@ -41,31 +35,6 @@ STATS_FIELDS = ('layer', 'direction')
 
 PathLike = Union[str, os.PathLike]
 
-# what rosbags, sqlite3 and the CDR decoder raise on a damaged bag or on data that does not
-# match its message definition
-_READ_ERRORS = (AnyReaderError, ReaderError, SerdeError, TypesysError, sqlite3.Error, OSError,
-                struct.error, EOFError, KeyError, IndexError, TypeError, ValueError,
-                AssertionError)
-
-
-def is_bag(path: PathLike) -> bool:
-    """Whether ``path`` is a rosbag2 bag folder (contains ``metadata.yaml``)."""
-    return (Path(path) / 'metadata.yaml').is_file()
-
-
-def find_bags(folder: PathLike) -> List[Path]:
-    """Bag folders at or below ``folder`` (recursive, sorted; a bag's own subfolders skipped)."""
-    folder = Path(folder)
-    if is_bag(folder):
-        return [folder]
-    bags = []
-    for root, dirs, _ in os.walk(folder):
-        if is_bag(root):
-            bags.append(Path(root))
-            dirs.clear()
-        else:
-            dirs.sort()
-    return sorted(bags)
 
 
 def _match_topics(topics: Iterable[str], topic: str) -> List[str]:
@@ -125,9 +94,8 @@ def read_bag_sequences(bag_path: PathLike, topic: str = 'layer_record') -> List[
         raise ValueError(f'{path} is not a rosbag2 bag folder (no metadata.yaml)')
     build = path.resolve().name
     try:
-        reader = AnyReader([path], default_typestore=waam_typestore())
-        reader.open()
-    except _READ_ERRORS as exc:
+        reader = open_bag(path)
+    except READ_ERRORS as exc:
         raise ValueError(f'cannot open bag {path} (corrupt, truncated or not a rosbag2 bag): '
                          f'{type(exc).__name__}: {exc}') from exc
     try:
@@ -152,7 +120,7 @@ def read_bag_sequences(bag_path: PathLike, topic: str = 'layer_record') -> List[
         try:
             for conn, _, raw in reader.messages(connections=conns):
                 msgs.append(reader.deserialize(raw, conn.msgtype))
-        except _READ_ERRORS as exc:
+        except READ_ERRORS as exc:
             raise ValueError(f'{where}: cannot read the messages (corrupt or truncated bag, or '
                              f'data that does not match its message definition): '
                              f'{type(exc).__name__}: {exc}') from exc

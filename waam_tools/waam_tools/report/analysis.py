@@ -14,6 +14,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from waam_controller.core.stats import build_summary, layer_statistics
+from waam_controller.core.strategies import STRATEGY_NAMES
 from waam_tools.report.bags import BuildData, LayerData, STATS_FIELDS
 
 MM = 1e3                          # mm per m (and mm/s per m/s)
@@ -23,7 +24,7 @@ CONTROL_PERIOD = 0.1              # s, 10 Hz control
 U_STAR = (0.0075, 0.0635)         # m/s, the paper's nominal input u* = (v_T, v_W)
 CONSTANT_INPUT_STEPS = 200        # control periods of the constant-input run (20 s)
 EARLY_LATE = (1, 20)              # layer indices of the paper's layers 2 and 21
-STRATEGY_ORDER = ('baseline', 'loglog', 'rnn', 'rnn_adaptive')
+STRATEGY_ORDER = STRATEGY_NAMES
 CLOSED_LOOP = ('loglog', 'rnn', 'rnn_adaptive')
 LABELS = {'baseline': 'Baseline', 'loglog': 'Log-log', 'rnn': 'RNN',
           'rnn_adaptive': 'RNN-Adaptive'}

@@ -25,18 +25,11 @@ Units are those of the messages: m, m/s, degC. Problems that make a bag unusable
 from dataclasses import dataclass, field
 import logging
 import os
-from pathlib import Path
-import sqlite3
-import struct
 from typing import Dict, List, Union
 
-import apsw
 import numpy as np
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag2 import ReaderError
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
 from waam_common.bag_types import waam_typestore
+from waam_common.bags import find_bags as _find_bags, is_bag, open_bag, READ_ERRORS
 
 LOG = logging.getLogger('waam_tools.report')
 
@@ -73,11 +66,6 @@ KNOWN = ('/process_command', '/prediction', '/clock', '/torch_state', '/joint_st
          '/line_profile', '/wire_feed_state', '/arc_state', '/rosout', '/parameter_events',
          '/recorder_status')
 
-# what rosbags, its SQLite layer (apsw), the mcap reader and the CDR decoder raise on a
-# damaged bag or on data that does not match its message definition
-_READ_ERRORS = (AnyReaderError, ReaderError, SerdeError, TypesysError, apsw.Error,
-                sqlite3.Error, OSError, struct.error, EOFError, KeyError, IndexError,
-                TypeError, ValueError, AssertionError)
 
 
 class BagError(ValueError):
@@ -142,22 +130,9 @@ class BuildData:
         raise KeyError(index)
 
 
-def is_bag(path: PathLike) -> bool:
-    """Whether ``path`` is a rosbag2 bag folder (contains ``metadata.yaml``)."""
-    return (Path(path) / 'metadata.yaml').is_file()
-
-
 def find_bags(path: PathLike) -> List[str]:
     """Bag folders at or below ``path`` (sorted; a bag's own subfolders are not searched)."""
-    if is_bag(path):
-        return [str(path)]
-    found = []
-    for root, dirs, _ in os.walk(path):
-        if is_bag(root):
-            found.append(root)
-            dirs.clear()
-        dirs.sort()
-    return sorted(found)
+    return [str(p) for p in _find_bags(path)]
 
 
 def _topic_map(topics) -> Dict[str, str]:
@@ -302,9 +277,8 @@ def load_build(path: PathLike) -> BuildData:
     if not is_bag(path):
         raise BagError(f'{path} is not a rosbag2 bag folder (no metadata.yaml)')
     try:
-        reader = AnyReader([Path(path)], default_typestore=waam_typestore())
-        reader.open()
-    except _READ_ERRORS as exc:
+        reader = open_bag(path)
+    except READ_ERRORS as exc:
         raise BagError(f'cannot open bag {path} (truncated, corrupt or not a rosbag2 bag): '
                        f'{type(exc).__name__}: {exc}') from exc
     collector = _Collector()
@@ -340,7 +314,7 @@ def load_build(path: PathLike) -> BuildData:
             for conn, t, raw in reader.messages(connections=conns):
                 name, store = stores[conn.topic]
                 collector.add(name, t, store.deserialize_cdr(raw, conn.msgtype))
-        except _READ_ERRORS as exc:
+        except READ_ERRORS as exc:
             raise BagError(f'bag {path}: cannot read the messages (truncated or corrupt bag, '
                            f'or data that does not match its message definition): '
                            f'{type(exc).__name__}: {exc}') from exc
