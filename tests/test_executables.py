@@ -8,7 +8,7 @@ import pytest
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, 'helpers'))
 from procs import Proc  # noqa: E402
-from test_workspace import console_scripts, PY_PACKAGES  # noqa: E402
+from test_workspace import console_scripts, NODE_PACKAGES  # noqa: E402
 
 from conftest import next_domain_id  # noqa: E402
 
@@ -28,7 +28,7 @@ def _command(pkg, exe, extra_args=()):
     return cmd + list(extra_args)
 
 
-EXECUTABLES = sorted((pkg, exe) for pkg in PY_PACKAGES for exe, _ in console_scripts(pkg))
+EXECUTABLES = sorted((pkg, exe) for pkg in NODE_PACKAGES for exe, _ in console_scripts(pkg))
 
 
 @pytest.mark.parametrize('pkg,exe', EXECUTABLES, ids=[e for _, e in EXECUTABLES])

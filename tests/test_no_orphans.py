@@ -13,6 +13,14 @@ from procs import Proc  # noqa: E402
 pytestmark = pytest.mark.slow
 
 
+def _stop_bound():
+    from waam_tools.graph import RECORDER_STOP_S, SEQUENCER_STOP_S
+    return SEQUENCER_STOP_S + 5.0 + RECORDER_STOP_S + 2.0
+
+
+STOP_BOUND_S = _stop_bound()
+
+
 def _bringup(domain_id, tmp_path):
     p = Proc([sys.executable, '-m', 'waam_tools.cli', 'bringup', '--out',
               str(tmp_path / 'run')], domain_id, str(tmp_path / 'bringup.log'))
@@ -36,10 +44,17 @@ def _gone_within(procs, seconds):
 def test_no_node_outlives_waam(domain_id, tmp_path, sig):
     p, nodes = _bringup(domain_id, tmp_path)
     os.kill(p.proc.pid, sig)
-    alive = _gone_within(nodes, 10.0 if sig != signal.SIGKILL else 5.0)
+    # SIGKILL: the kernel's SIGTERM to every node; otherwise the job's own stop, whose
+    # longest path is the sequencer's, the other nodes' and the recorder's time in turn
+    alive = _gone_within(nodes, 5.0 if sig == signal.SIGKILL else STOP_BOUND_S)
+    names = []
     for q in alive:
-        q.kill()
-    assert not alive, [q.cmdline()[:2] for q in alive]
+        try:
+            names.append(q.cmdline()[:2])
+            q.kill()
+        except psutil.Error:
+            pass
+    assert not alive, names
     p.proc.wait(10.0)
     if sig != signal.SIGKILL:
         assert 'Traceback' not in p.output(), p.output()[-3000:]

@@ -99,7 +99,8 @@ def test_foreign_bag_replays_through_the_prediction_node(tmp_path, model_path):
         while t.is_alive() and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
         t.join(10.0)
-        end = time.monotonic() + 3.0
+        # the node answers each replayed period; on a loaded machine the last ones late
+        end = time.monotonic() + 20.0
         while len(got) < N and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
     finally:
