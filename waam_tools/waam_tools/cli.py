@@ -227,6 +227,8 @@ def _campaign_in_process(args, run_dir: str, walls) -> int:
     from waam_tools.core.campaign import run_in_process
     from waam_model.core.dataset import write_csv
     from waam_sim_hw.core.protocol import load_plant
+    if args.panel is not None:
+        args.plant = 'panel:%d' % args.panel
     try:
         load_plant(args.plant, args.preset)
     except (ValueError, OSError) as err:
@@ -368,6 +370,9 @@ def make_parser() -> argparse.ArgumentParser:
                    'protocol, as cell_sim\'s plant parameter; default: %(default)s)')
     p.add_argument('--preset', default='', metavar='YAML',
                    help='--in-process: material preset of the plant ("": its default)')
+    p.add_argument('--panel', type=int, default=None, metavar='SEED',
+                   help='--in-process: the plant of the plant panel with this seed (the '
+                   'same as --plant panel:SEED)')
     p.add_argument('--json', default=None, metavar='PATH', help='write the summary as JSON')
     p.set_defaults(func=cmd_campaign)
     from waam_tools.train import add_ablation_parser, add_train_parser
@@ -417,6 +422,12 @@ def check_args(args) -> str:
         why = finite(name, lo, hi)
         if why:
             return why
+    if job == 'campaign' and args.panel is not None:
+        if not args.in_process:
+            return ('--panel builds on the in-process plant (--in-process); through the graph '
+                    "set cell_sim's plant parameter to panel:SEED")
+        if not 0 <= args.panel <= 2 ** 31 - 1:
+            return '--panel %d is outside [0, 2147483647]' % args.panel
     out = getattr(args, 'out', None)
     if isinstance(out, str) and out and os.path.exists(out) and not os.path.isdir(out):
         return '--out %s is a file, not a folder' % out

@@ -119,6 +119,14 @@ def check_args(args) -> str:
         return '--dwell %r s is outside [0, 3600]' % args.dwell
     if args.threads < 1:
         return '--threads must be >= 1'
+    if not 1 <= args.jobs <= 64:
+        return '--jobs %d is outside [1, 64]' % args.jobs
+    if args.plot and not args.panel:
+        return '--plot draws a panel run (--panel SEEDS)'
+    if args.plot:
+        why = json_path_problem(args.plot)
+        if why:
+            return why.replace('--json', '--plot')
     return json_path_problem(args.json) if args.json else ''
 
 
@@ -173,6 +181,10 @@ def cmd_offline(args) -> int:
     except (ModelFileError, OSError, ValueError) as err:
         print('waam offline: %s' % err, file=sys.stderr)
         return 2
+    if args.panel:
+        from waam_tools.panel import run_panel
+        return run_panel(args, strategies, configs, resolve(args.model, DEFAULT_RNN),
+                         resolve(args.loglog, DEFAULT_LOGLOG))
     rows, results = [], []
     for point, cfg, fb, popts in configs:
         label = ' '.join('%s=%s' % (k, v) for k, v in point.items()) or 'yaml'
@@ -271,5 +283,12 @@ def add_offline_parser(sub) -> argparse.ArgumentParser:
     p.add_argument('--threads', type=int, default=1, help='torch threads (fine-tuning)')
     p.add_argument('--json', default=None, metavar='PATH', help='write the figures as JSON')
     p.add_argument('--progress', action='store_true', help='report each build on stderr')
+    p.add_argument('--panel', default='', metavar='SEEDS',
+                   help="run every strategy on the plants of the plant panel "
+                   "(waam_sim_hw.core.panel): 'held-out', 'training', N, A-B or a list; "
+                   "per-plant rows, medians and ratios to the baseline")
+    p.add_argument('--jobs', type=int, default=1, help='--panel: plants built at once')
+    p.add_argument('--plot', default='', metavar='PNG',
+                   help='--panel: one box per strategy of the height-SD ratio to the baseline')
     p.set_defaults(func=cmd_offline)
     return p

@@ -34,6 +34,7 @@ half as fast):
 
 SI units, degC; the plant protocol of `protocol.py`.
 """
+from dataclasses import dataclass, fields
 import math
 
 import numpy as np
@@ -52,15 +53,48 @@ AMBIENT_C = 25.0
 MAX_C = 1800.0
 
 
+@dataclass(frozen=True)
+class FdParams:
+    """The constants of `FdWallPlant` (SI units, degC); the defaults are the module's."""
+
+    diffusivity: float = DIFFUSIVITY          # m^2/s, conduction along the wall top
+    top_loss: float = TOP_LOSS                # 1/s, wall top to the base
+    base_gain: float = BASE_GAIN              # 1/s, heat the base takes from the top
+    base_loss: float = BASE_LOSS              # 1/s, base to the table
+    heat_per_watt: float = HEAT_PER_WATT      # degC/s per W at the torch (gaussian peak)
+    power_ref_w: float = 2000.0               # W, arc power at v_W = 63.5 mm/s
+    power_exponent: float = 1.3               # P ~ v_W ** exponent
+    heat_sigma_m: float = 0.003               # m, SD of the gaussian heat flux
+    fill_start: float = 0.3                   # share of the deposit at arc on
+    fill_time_s: float = 0.3                  # s, time to the full deposit after arc on
+    crater_length_m: float = 0.004            # m, crater before the path end
+    crater_loss: float = 0.3                  # share of the bead the crater takes at the end
+    ref_width_m: float = 0.0052               # m, width at A* = 9.38 mm^2 and 700 degC
+    width_area_exponent: float = 0.5          # w ~ A ** exponent
+    width_temperature_gain: float = 0.45      # relative width per 700 degC above 700 degC
+    flow_fill: float = 0.3                    # share of a low spot's depth the pool fills
+    noise_std: float = 0.03                   # relative SD of the width noise
+    ambient_c: float = AMBIENT_C
+
+    def replace(self, **changes) -> 'FdParams':
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        unknown = sorted(set(changes) - set(values))
+        if unknown:
+            raise ValueError('FdParams has no field %s' % ', '.join(unknown))
+        values.update(changes)
+        return FdParams(**values)
+
+
 class FdWallPlant:
     """A thin wall on a finite-difference thermal field (module docstring)."""
 
     length = 0.110
 
-    def __init__(self, heat_retention: float = 1.0):
+    def __init__(self, heat_retention: float = 1.0, params: FdParams = None):
         if not (isinstance(heat_retention, (int, float)) and 0.2 <= heat_retention <= 5.0):
             raise ValueError('FdWallPlant heat_retention %r is invalid; allowed: [0.2, 5]'
                              % (heat_retention,))
+        self.p = params if params is not None else FdParams()
         self.x = np.arange(0.0, self.length + 1e-12, DX)
         self.retention = float(heat_retention)
         self.reset()
@@ -69,8 +103,8 @@ class FdWallPlant:
         self.rng = np.random.default_rng(seed)
         self.layer = 0
         self.direction = 1
-        self.T = np.full(self.x.size, AMBIENT_C)
-        self.T_base = AMBIENT_C
+        self.T = np.full(self.x.size, self.p.ambient_c)
+        self.T_base = self.p.ambient_c
         self.h = np.zeros(self.x.size)
         self.w = np.zeros(self.x.size)
         self._prev = self.h.copy()
@@ -82,19 +116,21 @@ class FdWallPlant:
 
     # --- heat ---------------------------------------------------------------------------
     def _conduct(self, dt: float, q=None) -> None:
-        n = max(1, int(math.ceil(dt / (0.4 * DX ** 2 / DIFFUSIVITY))))
+        p = self.p
+        n = max(1, int(math.ceil(dt / (0.4 * DX ** 2 / p.diffusivity))))
         h = dt / n
-        loss = TOP_LOSS / self.retention
+        loss = p.top_loss / self.retention
         lap = np.empty_like(self.T)
         for _ in range(n):
             lap[1:-1] = self.T[2:] - 2.0 * self.T[1:-1] + self.T[:-2]
             lap[0] = self.T[1] - self.T[0]
             lap[-1] = self.T[-2] - self.T[-1]
-            self.T += h * (DIFFUSIVITY * lap / DX ** 2 - loss * (self.T - self.T_base))
+            self.T += h * (p.diffusivity * lap / DX ** 2 - loss * (self.T - self.T_base))
             if q is not None:
                 self.T += h * q
-            gain = BASE_GAIN * self.retention * float(np.mean(self.T - self.T_base))
-            self.T_base += h * (gain - BASE_LOSS / self.retention * (self.T_base - AMBIENT_C))
+            gain = p.base_gain * self.retention * float(np.mean(self.T - self.T_base))
+            self.T_base += h * (gain - p.base_loss / self.retention
+                                * (self.T_base - p.ambient_c))
         np.minimum(self.T, MAX_C, out=self.T)
 
     # --- the protocol -------------------------------------------------------------------
@@ -116,24 +152,31 @@ class FdWallPlant:
             self._t_arc = 0.0
             self._last_s = None
             return
+        p = self.p
         feed = max(float(wire_feed_rate), 0.0)
-        power = 2000.0 * (feed / 0.0635) ** 1.3
-        self._conduct(dt, HEAT_PER_WATT * power * np.exp(-0.5 * ((self.x - s) / 0.003) ** 2))
+        power = p.power_ref_w * (feed / 0.0635) ** p.power_exponent
+        self._conduct(dt, p.heat_per_watt * power
+                      * np.exp(-0.5 * ((self.x - s) / p.heat_sigma_m) ** 2))
         self._t_arc += dt
         if torch_speed < 5e-4:
             return      # the first step on the move lays the point it starts from
-        fill = 1.0 - 0.7 * math.exp(-self._t_arc / 0.3)
+        fill = 1.0 - (1.0 - p.fill_start) * math.exp(-self._t_arc / p.fill_time_s)
         area = min(0.98 * math.pi * 0.0006 ** 2 * feed * fill / float(torch_speed), 6e-5)
         to_end = (self.length - s) if self.direction > 0 else s
-        if to_end < 0.004:
-            area *= 0.7 + 0.3 * to_end / 0.004
+        if to_end < p.crater_length_m:
+            area *= 1.0 - p.crater_loss + p.crater_loss * to_end / p.crater_length_m
         i = int(round(s / DX))
         local = float(self.T[max(0, i - 6):i + 7].mean())
-        self._noise = 0.9 * self._noise + 0.1 * float(self.rng.normal(0.0, 0.03))
-        w = 0.0052 * math.sqrt(area / 9.38e-6) * (1.0 + 0.45 * (local - 700.0) / 700.0)
+        self._noise = 0.9 * self._noise + 0.1 * float(self.rng.normal(0.0, p.noise_std))
+        ratio = area / 9.38e-6
+        grow = math.sqrt(ratio) if p.width_area_exponent == 0.5 else \
+            ratio ** p.width_area_exponent
+        w = p.ref_width_m * grow * (
+            1.0 + p.width_temperature_gain * (local - 700.0) / 700.0)
         w = min(max(w * (1.0 + self._noise), 0.002), 0.012)
         j0, j1 = max(0, i - 10), min(self.x.size, i + 11)
-        dh = area / w + 0.3 * max(0.0, float(self._prev[j0:j1].mean()) - float(self._prev[i]))
+        dh = area / w + p.flow_fill * max(0.0, float(self._prev[j0:j1].mean())
+                                          - float(self._prev[i]))
         # the bead along the path travelled since the last step, each grid point once
         tol = 1e-9
         if self._last_s is None:

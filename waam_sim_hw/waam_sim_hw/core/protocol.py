@@ -129,7 +129,8 @@ DEFAULT_PLANT = 'waam_sim_hw.core.plant:ThinWallPlant'
 
 
 def load_plant(spec: str = DEFAULT_PLANT, preset: str = ''):
-    """Instantiate the plant class named ``module:Class`` and check it follows the protocol.
+    """Instantiate the plant class named ``module:Class`` and check it follows the protocol;
+    ``panel:SEED`` is the plant of that seed of the plant panel (`core.panel.draw_plant`).
 
     A class with a ``from_preset(path)`` classmethod gets ``preset`` (``''``: its default).
 
@@ -138,6 +139,15 @@ def load_plant(spec: str = DEFAULT_PLANT, preset: str = ''):
     """
     import importlib
     module_name, _, cls_name = str(spec).partition(':')
+    if module_name == 'panel':
+        if preset:
+            raise ValueError('plant %r takes no material preset (a panel plant)' % spec)
+        from waam_sim_hw.core.panel import draw_plant
+        try:
+            seed = int(cls_name)
+        except ValueError:
+            raise ValueError('plant %r: the panel seed must be an integer >= 0' % spec) from None
+        return draw_plant(seed).plant
     if not module_name or not cls_name:
         raise ValueError('plant %r is not of the form module:Class' % spec)
     try:

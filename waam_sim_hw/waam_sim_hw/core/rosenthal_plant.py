@@ -1,0 +1,263 @@
+"""A third thin-wall plant, written from published analytic models rather than a field
+integration: `RosenthalWallPlant` (`--plant waam_sim_hw.core.rosenthal_plant:RosenthalWallPlant`).
+
+- **Heat at the pool:** the quasi-steady temperature of a line source moving along the top
+  edge of a thin plate (Rosenthal 1946, the 2-D thin-plate solution),
+  T - T_ip = q / (2 pi k d) exp(-v xi / (2 a)) K0(v r / (2 a)), read at the rear of the
+  pool, `pool_rear_m` behind the arc, with q = eta P(v_W); the wall ends are adiabatic
+  edges, taken by image sources mirrored at each end (the classic method of images for
+  Rosenthal's solution), so the pool runs hotter near the start end, whose heat cannot
+  flow back. The field is built up at
+  arc on over Rosenthal's establishment time 4 a / v^2.
+- **Heat stored layer to layer:** the interpass temperature T_ip of the wall is one lumped
+  value: the heat the arc brings over the wall's heated mass (`heated_depth_m` deep) raises
+  it, and it relaxes to ambient with a time constant that grows with the wall height (a
+  longer conduction path to the base), during the layer and the dwell.
+- **Bead:** the melted wire gives A = eta_d pi r_w^2 v_W / v_T; the width grows with A and
+  with the pool's temperature rise, w = w_ref (A / A_ref)^a ((T_pool - T_amb) /
+  (T_ref - T_amb))^b; the section is a parabolic cap of height `cap_ratio` w on the wall
+  (A = w dh + 2/3 cap_ratio (w^2 - w_prev^2)), so a bead wider than the layer under it
+  rises less.
+- **Arc start and crater:** the wire melted at ignition is laid over the first
+  `start_length_m`; at arc off the pool runs off and the crater takes `crater_loss` of the
+  bead at the arc-off point, falling linearly over `crater_length_m`.
+- **Noise:** AR(1) fluctuations of the width and of the melt rate along the path.
+
+SI units, degC; the plant protocol of `protocol.py`.
+"""
+from dataclasses import dataclass, fields
+import math
+
+import numpy as np
+from scipy.special import k0e
+
+#: m, spacing of the height and width maps
+DX = 0.0005
+MAX_C = 2500.0
+
+
+@dataclass(frozen=True)
+class RosenthalParams:
+    """Constants of `RosenthalWallPlant` (SI units, degC); defaults: ER316L, 1.2 mm wire."""
+
+    conductivity_w_mk: float = 22.0        # k of 316L over 500-1300 degC (16-28)
+    volumetric_heat_j_m3k: float = 4.3e6   # rho c (7900 kg/m3 x 550 J/kgK)
+    thickness_m: float = 0.0055            # d, wall thickness seen by the heat
+    arc_efficiency: float = 0.8            # eta
+    power_ref_w: float = 2000.0            # P at v_W = 63.5 mm/s
+    power_exponent: float = 1.25           # P ~ v_W ** exponent (synergic line)
+    pool_rear_m: float = 0.003             # where the pool temperature is read, behind
+    heated_depth_m: float = 0.03           # depth of the wall that stores the interpass heat
+    cooling_time_s: float = 60.0           # interpass time constant of a low wall
+    cooling_height_m: float = 0.05         # the time constant doubles over this height
+    deposition_efficiency: float = 0.98
+    wire_radius_m: float = 0.0006
+    ref_width_m: float = 0.0052            # w at A_ref = 9.2 mm2 and T_ref
+    ref_temperature_c: float = 2300.0      # pool temperature of the reference bead
+    width_area_exponent: float = 0.35      # a
+    width_temperature_exponent: float = 0.8   # b
+    cap_ratio: float = 0.25                # cap height / bead width
+    start_volume_m3: float = 3e-9          # wire melted at ignition
+    start_length_m: float = 0.003
+    crater_length_m: float = 0.005
+    crater_loss: float = 0.4
+    width_noise_std: float = 0.02
+    melt_noise_std: float = 0.01
+    noise_length_m: float = 0.005          # correlation length of both noises
+    camera_offset_m: float = 0.01          # camera spot behind the torch
+    ambient_c: float = 25.0
+
+    @property
+    def diffusivity(self) -> float:
+        return self.conductivity_w_mk / self.volumetric_heat_j_m3k
+
+    def replace(self, **changes) -> 'RosenthalParams':
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        unknown = sorted(set(changes) - set(values))
+        if unknown:
+            raise ValueError('RosenthalParams has no field %s' % ', '.join(unknown))
+        values.update(changes)
+        return RosenthalParams(**values)
+
+
+def rosenthal_rise(q_w: float, v: float, xi: float, r: float, p: RosenthalParams) -> float:
+    """Temperature rise [K] of Rosenthal's thin-plate line source q_w [W] moving at v
+    [m/s], at xi [m] ahead of it (negative: behind) and r = |xi| [m] from it."""
+    a = p.diffusivity
+    u = max(v, 1e-6) * max(r, 1e-5) / (2.0 * a)
+    # exp(-v xi / 2a) K0(u) = exp(-sign(xi) u) K0(u) = k0e(u) exp(-(1 + sign) u)
+    scale = math.exp(-(u + math.copysign(u, xi))) * float(k0e(u))
+    return q_w / (2.0 * math.pi * p.conductivity_w_mk * p.thickness_m) * scale
+
+
+class RosenthalWallPlant:
+    """A thin wall on Rosenthal's moving-source solution (module docstring)."""
+
+    length = 0.110
+
+    def __init__(self, params: RosenthalParams = None):
+        self.p = params if params is not None else RosenthalParams()
+        self.x = np.arange(0.0, self.length + 1e-12, DX)
+        self.reset()
+
+    def reset(self, seed=None) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.layer = 0
+        self.direction = 1
+        self.T_ip = self.p.ambient_c
+        self.h = np.zeros(self.x.size)
+        self.w = np.zeros(self.x.size)
+        self._prev = self.h.copy()
+        self._prev_w = np.full(self.x.size, np.nan)
+        self._layers_h, self._layers_w = [], []
+        self._open = False
+        self._noise = np.zeros(2)
+        self._t_arc = 0.0
+        self._last_s = None
+        self._v = 0.0
+        self._q = 0.0
+        self._laid_start = 0.0
+
+    # --- heat ---------------------------------------------------------------------------
+    def _time_constant(self) -> float:
+        height = float(np.mean(self.h))
+        return self.p.cooling_time_s * (1.0 + height / self.p.cooling_height_m)
+
+    def _store(self, dt: float, heat_w: float) -> None:
+        """The lumped interpass temperature over dt with heat_w [W] into the wall."""
+        p = self.p
+        capacity = p.volumetric_heat_j_m3k * p.thickness_m * p.heated_depth_m * self.length
+        tau = self._time_constant()
+        target = p.ambient_c + heat_w * tau / capacity
+        self.T_ip = target + (self.T_ip - target) * math.exp(-dt / tau)
+
+    def _field(self, s: float, ahead: float) -> float:
+        """Rise [K] of the torch's field (and its images at the two ends) at `ahead` [m]
+        in the travel direction from the torch at s (negative: behind it)."""
+        p, v, q, d = self.p, self._v, self._q, self.direction
+        if q <= 0.0:
+            return 0.0
+        ramp = 1.0 - math.exp(-self._t_arc * max(v, 1e-4) ** 2 / (4.0 * p.diffusivity))
+        to_end = (self.length - s) if d > 0 else s       # the end ahead
+        from_start = self.length - to_end                  # the end behind
+        rise = rosenthal_rise(q, v, ahead, abs(ahead), p)
+        # image of the end ahead: beyond it, moving towards the torch; the point lies
+        # ahead of it at 2 to_end - ahead
+        rise += rosenthal_rise(q, v, 2.0 * to_end - ahead, abs(2.0 * to_end - ahead), p)
+        # image of the end behind: beyond it, moving away; the point is behind it
+        back = 2.0 * from_start + ahead
+        rise += rosenthal_rise(q, v, -back, back, p)
+        return ramp * rise
+
+    # --- the protocol -------------------------------------------------------------------
+    def start_layer(self, layer: int, direction: int) -> None:
+        self.layer = int(layer)
+        self.direction = 1 if direction >= 0 else -1
+        self._prev = self.h.copy()
+        if self._layers_w:
+            self._prev_w = self._layers_w[-1].copy()
+        self._dh = np.full(self.x.size, np.nan)
+        self._wl = np.full(self.x.size, np.nan)
+        self._t_arc = 0.0
+        self._last_s = None
+        self._laid_start = 0.0
+        self._open = True
+
+    def step(self, dt: float, s: float, torch_speed: float, wire_feed_rate: float,
+             arc_on: bool) -> None:
+        p = self.p
+        s = min(max(float(s), 0.0), self.length)
+        if not arc_on or not self._open:
+            self._q = 0.0
+            self._store(dt, 0.0)
+            self._t_arc = 0.0
+            self._last_s = None
+            return
+        feed = max(float(wire_feed_rate), 0.0)
+        self._v = max(float(torch_speed), 0.0)
+        self._q = p.arc_efficiency * p.power_ref_w * (feed / 0.0635) ** p.power_exponent
+        self._store(dt, self._q)
+        self._t_arc += dt
+        if self._v < 5e-4:
+            return      # at rest the melted wire runs off; the first step on the move lays
+        decay = math.exp(-self._v * dt / p.noise_length_m)
+        self._noise = decay * self._noise + math.sqrt(1.0 - decay ** 2) * self.rng.normal(
+            0.0, [p.width_noise_std, p.melt_noise_std])
+        area = p.deposition_efficiency * math.pi * p.wire_radius_m ** 2 * feed / self._v
+        area = min(area * (1.0 + self._noise[1]), 6e-5)
+        travelled = self._v * self._t_arc
+        if travelled < p.start_length_m and self._laid_start < p.start_volume_m3:
+            extra = min(p.start_volume_m3 - self._laid_start,
+                        2.0 * p.start_volume_m3 * self._v * dt / p.start_length_m)
+            self._laid_start += extra
+            area += extra / max(self._v * dt, 1e-9)
+        to_end = (self.length - s) if self.direction > 0 else s
+        if to_end < p.crater_length_m:
+            area *= 1.0 - p.crater_loss * (1.0 - to_end / p.crater_length_m)
+        t_pool = min(self.T_ip + self._field(s, -p.pool_rear_m), MAX_C)
+        rise = max(t_pool - p.ambient_c, 1.0) / (p.ref_temperature_c - p.ambient_c)
+        w = p.ref_width_m * (area / 9.2e-6) ** p.width_area_exponent \
+            * rise ** p.width_temperature_exponent
+        w = min(max(w * (1.0 + self._noise[0]), 0.002), 0.012)
+        i = min(int(round(s / DX)), self.x.size - 1)
+        w_below = self._prev_w[i] if np.isfinite(self._prev_w[i]) else w
+        dh = (area - 2.0 / 3.0 * p.cap_ratio * (w ** 2 - w_below ** 2)) / w
+        dh = min(max(dh, 0.0), 0.006)
+        tol = 1e-9
+        if self._last_s is None:
+            idx = np.array([i])
+        elif s >= self._last_s:
+            idx = np.nonzero((self.x > self._last_s + tol) & (self.x <= s + tol))[0]
+        else:
+            idx = np.nonzero((self.x < self._last_s - tol) & (self.x >= s - tol))[0]
+        self._dh[idx] = dh
+        self._wl[idx] = w
+        self.h[idx] = self._prev[idx] + dh
+        self.w[idx] = w
+        self._last_s = s
+
+    def idle(self, dt: float) -> None:
+        self._q = 0.0
+        self._store(dt, 0.0)
+
+    def end_layer(self) -> None:
+        if not self._open:
+            return
+        self._open = False
+        self._q = 0.0
+        missed = np.isnan(self._dh)
+        laid = ~missed
+        if missed.any() and laid.any():    # a point skipped: what was laid beside it
+            for a in (self._dh, self._wl):
+                a[missed] = np.interp(self.x[missed], self.x[laid], a[laid])
+            self.h[missed] = self._prev[missed] + self._dh[missed]
+            self.w[missed] = self._wl[missed]
+        elif missed.any():                 # no arc at all: the surface stays
+            self._dh[missed] = 0.0
+            self._wl[missed] = self.w[missed]
+        self._layers_h.append(self._dh.copy())
+        self._layers_w.append(self._wl.copy())
+
+    def surface(self, s: float):
+        i = int(round(min(max(float(s), 0.0), self.length) / DX))
+        prev = self._prev[i] if self._open else self.h[i]
+        return float(self.h[i]), float(self.w[i]), float(prev)
+
+    def height_map(self):
+        return self.x.copy(), self.h.copy()
+
+    def width_map(self):
+        return self.x.copy(), self.w.copy()
+
+    def layer_height_maps(self):
+        return [a.copy() for a in self._layers_h]
+
+    def layer_width_maps(self):
+        return [a.copy() for a in self._layers_w]
+
+    def temperature_proxy(self, s_torch: float, direction: int) -> float:
+        """The camera spot `camera_offset_m` behind the torch: T_ip and the torch's trail."""
+        off = self.p.camera_offset_m
+        rise = self._field(min(max(float(s_torch), 0.0), self.length), -off) \
+            if self._open else 0.0
+        return float(min(self.T_ip + rise, MAX_C))
