@@ -61,11 +61,11 @@ def test_bringup_turns_the_arc_off_and_ends_the_goal_before_it_kills(domain_id, 
                           and steps.get_publisher_count() > 0, 60.0)
         spin_until(lambda: False, 1.0)   # the publishers' side of the matches completes
         sent = client.send_goal_async(BuildPart.Goal(build_id='stop-' + stop,
-                                                     strategy='baseline', n_layers=2,
+                                                     strategy='baseline', n_layers=5,
                                                      dwell=5.0))
         assert spin_until(sent.done, 60.0) and sent.result().accepted
         result = sent.result().get_result_async()
-        assert spin_until(lambda: any(k >= 5 for _, k in periods), 120.0)
+        assert spin_until(lambda: any(layer == 0 and k >= 5 for layer, k in periods), 120.0)
         assert arcs[-1].arc_on
         t0 = time.monotonic()
         if stop == 'kill_controller':

@@ -469,6 +469,9 @@ def main(argv=None) -> int:
         return 2
     # SIGTERM and SIGHUP end a job as Ctrl-C does: the graph it started is stopped (its
     # nodes also get SIGTERM from the kernel if this process dies without cleaning up).
+    # SIGINT too, even where the job was started with it ignored (a background job of a
+    # script): a job that runs a cell must stop when told to.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _interrupt)
     try:
