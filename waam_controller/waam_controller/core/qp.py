@@ -41,6 +41,8 @@ import numpy as np
 import osqp
 from scipy import sparse
 
+from .floats import pair, quad
+
 __all__ = [
     'ControllerConfig',
     'NODE_PARAMS',
@@ -294,29 +296,7 @@ def _cost(J, W2, lam, e, du):
         return float(r @ (W2 * r) + du @ (lam * du))
 
 
-_NDARRAY = np.ndarray
-_F64 = np.dtype(float)
 _isfinite = math.isfinite
-
-
-def _as_pair(x):
-    """x as two Python floats, without numpy, when it is a float64 array of shape (2,)
-    or a list / tuple of two floats; None otherwise (the caller then converts it)."""
-    if type(x) is _NDARRAY:
-        if x.dtype == _F64 and x.shape == (2,):
-            return x.tolist()
-    elif (type(x) is list or type(x) is tuple) and len(x) == 2:
-        if type(x[0]) is float and type(x[1]) is float:
-            return x
-    return None
-
-
-def _as_quad(x):
-    """A float64 array of shape (2, 2) as four Python floats (row major), else None."""
-    if type(x) is _NDARRAY and x.dtype == _F64 and x.shape == (2, 2):
-        (a, b), (c, d) = x.tolist()
-        return a, b, c, d
-    return None
 
 
 class OneStepQP:
@@ -443,7 +423,7 @@ class OneStepQP:
         The rules are np.asarray(x, dtype=float) with the exact shapes (2,), (2, 2), (2,),
         (2,); float64 arrays and lists of floats are read without numpy.
         """
-        yb, jq, yt, up = _as_pair(ybar), _as_quad(J), _as_pair(y_target), _as_pair(u_prev)
+        yb, jq, yt, up = pair(ybar), quad(J), pair(y_target), pair(u_prev)
         if yb is not None and jq is not None and yt is not None and up is not None:
             return yb, jq, yt, up, None
         try:

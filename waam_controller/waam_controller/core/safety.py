@@ -31,6 +31,7 @@ from typing import Any, Dict, NamedTuple, Optional, Tuple
 
 import numpy as np
 
+from .floats import as_matrix, as_vector, matrix_floats, vector_floats  # noqa: F401
 from .qp import ControllerConfig
 
 __all__ = [
@@ -81,64 +82,6 @@ class Decision(NamedTuple):
 
     action: Action
     reason: Reason
-
-
-def as_vector(x: Any, n: int = 2) -> Optional[np.ndarray]:
-    """Return x as a finite float vector of length n, or None if it is not one (never raises)."""
-    try:
-        with np.errstate(all='ignore'):
-            v = np.array(x, dtype=float).reshape(-1)
-    except Exception:  # noqa: B902 -- garbage of any kind is 'not a vector'
-        return None
-    if v.shape != (n,) or not np.all(np.isfinite(v)):
-        return None
-    return v
-
-
-def as_matrix(x: Any) -> Optional[np.ndarray]:
-    """Return x as a finite 2x2 float matrix, or None if it is not one (never raises)."""
-    try:
-        with np.errstate(all='ignore'):
-            m = np.array(x, dtype=float)
-    except Exception:  # noqa: B902 -- garbage of any kind is 'not a matrix'
-        return None
-    if m.shape != (2, 2) or not np.all(np.isfinite(m)):
-        return None
-    return m
-
-
-_NDARRAY = np.ndarray
-_F64 = np.dtype(float)
-_isfinite = math.isfinite
-
-
-def vector_floats(x: Any) -> Optional[Tuple[float, float]]:
-    """as_vector(x) as a pair of Python floats, or None (never raises).
-
-    Float64 arrays of shape (2,) and lists / tuples of two floats are read without numpy;
-    anything else goes through as_vector.
-    """
-    if type(x) is _NDARRAY:
-        if x.dtype == _F64 and x.shape == (2,):
-            a, b = x.tolist()
-            return (a, b) if _isfinite(a) and _isfinite(b) else None
-    elif (type(x) is tuple or type(x) is list) and len(x) == 2:
-        a, b = x
-        if type(a) is float and type(b) is float:
-            return (a, b) if _isfinite(a) and _isfinite(b) else None
-    v = as_vector(x)
-    return None if v is None else tuple(v.tolist())
-
-
-def matrix_floats(x: Any) -> Optional[Tuple[float, float, float, float]]:
-    """as_matrix(x) as four Python floats, row major, or None (never raises)."""
-    if type(x) is _NDARRAY and x.dtype == _F64 and x.shape == (2, 2):
-        (a, b), (c, d) = x.tolist()
-        if _isfinite(a) and _isfinite(b) and _isfinite(c) and _isfinite(d):
-            return a, b, c, d
-        return None
-    m = as_matrix(x)
-    return None if m is None else tuple(m.reshape(4).tolist())
 
 
 def rate_box(u_ref: np.ndarray, config: ControllerConfig) -> Tuple[np.ndarray, np.ndarray]:
@@ -380,11 +323,19 @@ class Supervisor:
             return False
         return vector_floats(ybar) is not None and matrix_floats(J) is not None
 
-    def _first_failure(self, prediction: Any, age: Any, prediction_ok: Optional[bool],
-                       target_ok: bool, u_prev_ok: bool, needs_prediction: bool,
-                       needs_target: bool, uses_u_prev: bool, measurement_ok: bool,
-                       model_available: bool) -> Reason:
-        """check_inputs on inputs already checked; prediction_ok None: check it here."""
+    def begin(self, u_prev: Optional[Tuple[float, float]]) -> Tuple[Tuple[float, float], bool]:
+        """A tick starts: (the rate-limit reference, whether u_prev is plausible) for
+        u_prev already parsed (`floats.vector_floats`, None when it is not a vector)."""
+        safety = self.safety
+        ref = safety._last if safety._last is not None else safety._reference_f(u_prev)
+        return ref, safety._plausible_f(u_prev)
+
+    def check(self, prediction: Any, age: Any, prediction_ok: Optional[bool],
+              target_ok: bool, u_prev_ok: bool, needs_prediction: bool,
+              needs_target: bool, uses_u_prev: bool, measurement_ok: bool,
+              model_available: bool) -> Reason:
+        """The first failing pre-law check of a tick whose inputs are parsed (see the class
+        docstring), or Reason.OK; prediction_ok None: the prediction is checked here."""
         if needs_prediction:
             if not model_available:
                 return Reason.MODEL_UNAVAILABLE
@@ -410,7 +361,7 @@ class Supervisor:
                      uses_u_prev: bool = True, measurement_ok: bool = True,
                      model_available: bool = True) -> Reason:
         """First failing pre-law check (see the class docstring), or Reason.OK."""
-        return self._first_failure(
+        return self.check(
             prediction, prediction_age_s, None,
             vector_floats(y_target) is not None if needs_target else True,
             self.safety.is_plausible(u_prev) if uses_u_prev else True,
@@ -448,10 +399,11 @@ class Supervisor:
                 return u
         return ref
 
-    def _finalize_f(self, candidate: Any, reason: Reason, y_target: Any,
-                    ref: Tuple[float, float]) -> Tuple[float, float, Reason, bool]:
-        """finalize() once the reference ref (floats) is set; returns (u0, u1, reason,
-        clipped)."""
+    def finish(self, candidate: Any, reason: Reason, y_target: Any,
+               ref: Tuple[float, float]) -> Tuple[float, float, Reason, bool]:
+        """The tick's command from its candidate, with the reference `begin` gave; counts
+        the tick. Returns (u0, u1, reason, clipped): a non-finite candidate with reason OK
+        becomes NONFINITE_COMMAND; any reason but OK gives the fallback instead."""
         cand = None
         if reason is Reason.OK:
             cand = vector_floats(candidate)
@@ -475,10 +427,8 @@ class Supervisor:
         Returns (u_safe, reason, clipped).  A non-finite candidate with reason OK becomes
         NONFINITE_COMMAND; any reason but OK publishes the fallback instead.
         """
-        safety = self.safety
-        ref = safety._last if safety._last is not None else \
-            safety._reference_f(vector_floats(u_prev))
-        u0, u1, reason, clipped = self._finalize_f(candidate, reason, y_target, ref)
+        ref, _ = self.begin(vector_floats(u_prev))
+        u0, u1, reason, clipped = self.finish(candidate, reason, y_target, ref)
         return np.array((u0, u1)), reason, clipped
 
     @property

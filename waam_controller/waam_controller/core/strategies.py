@@ -33,8 +33,8 @@ from typing import Any, Optional, Tuple
 import numpy as np
 
 from .qp import ControllerConfig, OneStepQP
-from .safety import (Action, as_vector, loglog_command, matrix_floats, Reason, Supervisor,
-                     vector_floats)
+from .floats import as_vector, matrix_floats, vector_floats
+from .safety import Action, loglog_command, Reason, Supervisor
 
 __all__ = [
     'ConstantStrategy',
@@ -163,22 +163,20 @@ class Strategy:
         made at the end.
         """
         sup = self.supervisor
-        safety = sup.safety
         u_prev = vector_floats(ctx.u_prev)
-        u_ref = safety._last if safety._last is not None else safety._reference_f(u_prev)
+        u_ref, plausible = sup.begin(u_prev)
         prediction = ctx.prediction
         mask = ctx.predicted_outputs
         if prediction is not None and mask is not None and not all(mask):
             prediction = _drop_outputs(prediction, mask, ctx.y_target)
         yt = vector_floats(ctx.y_target)
-        plausible = safety._plausible_f(u_prev)
         ybar_f = J_f = pred_ok = None
         pair = (type(prediction) is tuple or type(prediction) is list) and \
             len(prediction) == 2
         if pair:  # unpacking and indexing give the same two items
             ybar_f, J_f = vector_floats(prediction[0]), matrix_floats(prediction[1])
             pred_ok = ybar_f is not None and J_f is not None
-        reason = sup._first_failure(
+        reason = sup.check(
             prediction, ctx.prediction_age_s, pred_ok, yt is not None, plausible,
             self.needs_prediction, self.needs_target, self.uses_u_prev, ctx.measurement_ok,
             ctx.model_available)
@@ -198,7 +196,7 @@ class Strategy:
         candidate, qp_status = None, ''
         if reason is Reason.OK:
             candidate, reason, qp_status = self._law(ctx, np.array(u_lin), ybar, J, y_target)
-        u0, u1, reason, clipped = sup._finalize_f(candidate, reason, ctx.y_target, u_ref)
+        u0, u1, reason, clipped = sup.finish(candidate, reason, ctx.y_target, u_ref)
         ok = reason is Reason.OK
         if ybar is not None and J is not None:
             if plausible:
