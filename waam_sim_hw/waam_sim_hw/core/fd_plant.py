@@ -39,6 +39,8 @@ import math
 
 import numpy as np
 
+from waam_sim_hw.core.wall_maps import WallMaps
+
 #: m, spacing of the temperature and height grids
 DX = 0.0005
 #: m^2/s, conduction along the wall top
@@ -85,7 +87,7 @@ class FdParams:
         return FdParams(**values)
 
 
-class FdWallPlant:
+class FdWallPlant(WallMaps):
     """A thin wall on a finite-difference thermal field (module docstring)."""
 
     length = 0.110
@@ -105,14 +107,9 @@ class FdWallPlant:
         self.direction = 1
         self.T = np.full(self.x.size, self.p.ambient_c)
         self.T_base = self.p.ambient_c
-        self.h = np.zeros(self.x.size)
-        self.w = np.zeros(self.x.size)
-        self._prev = self.h.copy()
-        self._layers_h, self._layers_w = [], []
-        self._open = False
+        self._reset_maps()
         self._noise = 0.0
         self._t_arc = 0.0
-        self._last_s = None
 
     # --- heat ---------------------------------------------------------------------------
     def _conduct(self, dt: float, q=None) -> None:
@@ -137,12 +134,8 @@ class FdWallPlant:
     def start_layer(self, layer: int, direction: int) -> None:
         self.layer = int(layer)
         self.direction = 1 if direction >= 0 else -1
-        self._prev = self.h.copy()
-        self._dh = np.full(self.x.size, np.nan)
-        self._wl = np.full(self.x.size, np.nan)
+        self._open_maps()
         self._t_arc = 0.0
-        self._last_s = None
-        self._open = True
 
     def step(self, dt: float, s: float, torch_speed: float, wire_feed_rate: float,
              arc_on: bool) -> None:
@@ -177,19 +170,7 @@ class FdWallPlant:
         j0, j1 = max(0, i - 10), min(self.x.size, i + 11)
         dh = area / w + p.flow_fill * max(0.0, float(self._prev[j0:j1].mean())
                                           - float(self._prev[i]))
-        # the bead along the path travelled since the last step, each grid point once
-        tol = 1e-9
-        if self._last_s is None:
-            idx = np.array([min(i, self.x.size - 1)])
-        elif s >= self._last_s:
-            idx = np.nonzero((self.x > self._last_s + tol) & (self.x <= s + tol))[0]
-        else:
-            idx = np.nonzero((self.x < self._last_s - tol) & (self.x >= s - tol))[0]
-        self._dh[idx] = dh
-        self._wl[idx] = w
-        self.h[idx] = self._prev[idx] + dh
-        self.w[idx] = w
-        self._last_s = s
+        self._lay(s, i, dh, w)
 
     def idle(self, dt: float) -> None:
         t = 0.0
@@ -199,38 +180,7 @@ class FdWallPlant:
             t += h
 
     def end_layer(self) -> None:
-        if not self._open:
-            return
-        self._open = False
-        missed = np.isnan(self._dh)
-        laid = ~missed
-        if missed.any() and laid.any():    # a point skipped: what was laid beside it
-            for a in (self._dh, self._wl):
-                a[missed] = np.interp(self.x[missed], self.x[laid], a[laid])
-            self.h[missed] = self._prev[missed] + self._dh[missed]
-            self.w[missed] = self._wl[missed]
-        elif missed.any():                 # no arc at all: the surface stays
-            self._dh[missed] = 0.0
-            self._wl[missed] = self.w[missed]
-        self._layers_h.append(self._dh.copy())
-        self._layers_w.append(self._wl.copy())
-
-    def surface(self, s: float):
-        i = int(round(min(max(float(s), 0.0), self.length) / DX))
-        prev = self._prev[i] if self._open else self.h[i]
-        return float(self.h[i]), float(self.w[i]), float(prev)
-
-    def height_map(self):
-        return self.x.copy(), self.h.copy()
-
-    def width_map(self):
-        return self.x.copy(), self.w.copy()
-
-    def layer_height_maps(self):
-        return [a.copy() for a in self._layers_h]
-
-    def layer_width_maps(self):
-        return [a.copy() for a in self._layers_w]
+        self._close_maps()
 
     def temperature_proxy(self, s_torch: float, direction: int) -> float:
         s = min(max(float(s_torch) - (1 if direction >= 0 else -1) * 0.01, 0.0), self.length)

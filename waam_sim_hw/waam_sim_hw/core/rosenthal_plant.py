@@ -31,6 +31,8 @@ import math
 import numpy as np
 from scipy.special import k0e
 
+from waam_sim_hw.core.wall_maps import WallMaps
+
 #: m, spacing of the height and width maps
 DX = 0.0005
 MAX_C = 2500.0
@@ -90,7 +92,7 @@ def rosenthal_rise(q_w: float, v: float, xi: float, r: float, p: RosenthalParams
     return q_w / (2.0 * math.pi * p.conductivity_w_mk * p.thickness_m) * scale
 
 
-class RosenthalWallPlant:
+class RosenthalWallPlant(WallMaps):
     """A thin wall on Rosenthal's moving-source solution (module docstring)."""
 
     length = 0.110
@@ -105,15 +107,10 @@ class RosenthalWallPlant:
         self.layer = 0
         self.direction = 1
         self.T_ip = self.p.ambient_c
-        self.h = np.zeros(self.x.size)
-        self.w = np.zeros(self.x.size)
-        self._prev = self.h.copy()
+        self._reset_maps()
         self._prev_w = np.full(self.x.size, np.nan)
-        self._layers_h, self._layers_w = [], []
-        self._open = False
         self._noise = np.zeros(2)
         self._t_arc = 0.0
-        self._last_s = None
         self._v = 0.0
         self._q = 0.0
         self._laid_start = 0.0
@@ -153,15 +150,11 @@ class RosenthalWallPlant:
     def start_layer(self, layer: int, direction: int) -> None:
         self.layer = int(layer)
         self.direction = 1 if direction >= 0 else -1
-        self._prev = self.h.copy()
         if self._layers_w:
             self._prev_w = self._layers_w[-1].copy()
-        self._dh = np.full(self.x.size, np.nan)
-        self._wl = np.full(self.x.size, np.nan)
+        self._open_maps()
         self._t_arc = 0.0
-        self._last_s = None
         self._laid_start = 0.0
-        self._open = True
 
     def step(self, dt: float, s: float, torch_speed: float, wire_feed_rate: float,
              arc_on: bool) -> None:
@@ -203,57 +196,15 @@ class RosenthalWallPlant:
         w_below = self._prev_w[i] if np.isfinite(self._prev_w[i]) else w
         dh = (area - 2.0 / 3.0 * p.cap_ratio * (w ** 2 - w_below ** 2)) / w
         dh = min(max(dh, 0.0), 0.006)
-        tol = 1e-9
-        if self._last_s is None:
-            idx = np.array([i])
-        elif s >= self._last_s:
-            idx = np.nonzero((self.x > self._last_s + tol) & (self.x <= s + tol))[0]
-        else:
-            idx = np.nonzero((self.x < self._last_s - tol) & (self.x >= s - tol))[0]
-        self._dh[idx] = dh
-        self._wl[idx] = w
-        self.h[idx] = self._prev[idx] + dh
-        self.w[idx] = w
-        self._last_s = s
+        self._lay(s, i, dh, w)
 
     def idle(self, dt: float) -> None:
         self._q = 0.0
         self._store(dt, 0.0)
 
     def end_layer(self) -> None:
-        if not self._open:
-            return
-        self._open = False
-        self._q = 0.0
-        missed = np.isnan(self._dh)
-        laid = ~missed
-        if missed.any() and laid.any():    # a point skipped: what was laid beside it
-            for a in (self._dh, self._wl):
-                a[missed] = np.interp(self.x[missed], self.x[laid], a[laid])
-            self.h[missed] = self._prev[missed] + self._dh[missed]
-            self.w[missed] = self._wl[missed]
-        elif missed.any():                 # no arc at all: the surface stays
-            self._dh[missed] = 0.0
-            self._wl[missed] = self.w[missed]
-        self._layers_h.append(self._dh.copy())
-        self._layers_w.append(self._wl.copy())
-
-    def surface(self, s: float):
-        i = int(round(min(max(float(s), 0.0), self.length) / DX))
-        prev = self._prev[i] if self._open else self.h[i]
-        return float(self.h[i]), float(self.w[i]), float(prev)
-
-    def height_map(self):
-        return self.x.copy(), self.h.copy()
-
-    def width_map(self):
-        return self.x.copy(), self.w.copy()
-
-    def layer_height_maps(self):
-        return [a.copy() for a in self._layers_h]
-
-    def layer_width_maps(self):
-        return [a.copy() for a in self._layers_w]
+        if self._close_maps():
+            self._q = 0.0
 
     def temperature_proxy(self, s_torch: float, direction: int) -> float:
         """The camera spot `camera_offset_m` behind the torch: T_ip and the torch's trail."""
