@@ -35,8 +35,13 @@ def test_bringup_turns_the_arc_off_and_ends_the_goal_before_it_kills(domain_id, 
     from waam_common import qos
     from waam_interfaces.action import BuildPart
     from waam_interfaces.msg import ArcState, ControlStep
+    # the Ctrl-C case starts bringup with SIGINT ignored, as a background job of a script
+    # is: waam must take it anyway
+    ignore = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) \
+        if stop == 'sigint_bringup' else None
     p = Proc([sys.executable, '-m', 'waam_tools.cli', 'bringup', '--out',
-              str(tmp_path / 'run')], domain_id, str(tmp_path / 'bringup.log'))
+              str(tmp_path / 'run')], domain_id, str(tmp_path / 'bringup.log'),
+             preexec_fn=ignore)
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
     node = Node('bringup_client', context=ctx)

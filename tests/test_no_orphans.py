@@ -59,28 +59,3 @@ def test_no_node_outlives_waam(domain_id, tmp_path, sig):
     if sig != signal.SIGKILL:
         assert 'Traceback' not in p.output(), p.output()[-3000:]
 
-
-def test_sigint_stops_a_job_started_with_sigint_ignored(domain_id, tmp_path):
-    """A background job of a script starts with SIGINT ignored; `waam` takes it anyway."""
-    import subprocess
-    from procs import ros_env
-    path = tmp_path / 'bringup.log'
-    log = open(path, 'w')
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'waam_tools.cli', 'bringup', '--out', str(tmp_path / 'run')],
-        stdout=log, stderr=subprocess.STDOUT, env=ros_env(domain_id), start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    try:
-        end = time.monotonic() + 90.0
-        while time.monotonic() < end and proc.poll() is None and \
-                'node graph up' not in path.read_text():
-            time.sleep(0.05)
-        assert 'node graph up' in path.read_text(), path.read_text()[-3000:]
-        nodes = psutil.Process(proc.pid).children(recursive=True)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(STOP_BOUND_S) == 0, path.read_text()[-3000:]
-        assert not _gone_within(nodes, 5.0)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-        log.close()

@@ -3,7 +3,8 @@
 Each node reads its parameters once, at start-up, where a bad value stops it naming the
 parameter (tests/test_executables.py). So every parameter is read-only afterwards: a
 `ros2 param set` (set_parameters) is refused with a reason, for a value start-up would
-refuse as for one it would take, and the node keeps the value it runs with. `ros2 param
+refuse as for one it would take, and the node keeps the value it runs with; so is a change
+of `use_sim_time`. `ros2 param
 describe` shows the description, and the range of each numeric parameter."""
 import importlib
 
@@ -52,6 +53,12 @@ def test_every_parameter_is_read_only_after_start_up(ros, module, cls, tmp_path)
     if cls == 'ModelAdapter':
         params['version_dir'] = str(tmp_path / 'versions')
     node = ros.make(node_cls, params)
+    # use_sim_time too (rclpy declares it): a node on the wall clock cannot be switched to
+    # a sim clock that nobody publishes (its timers and its watchdog would stand still)
+    res = node.set_parameters([Parameter('use_sim_time', value=True)])[0]
+    assert not res.successful and 'fixed at start-up' in res.reason, res.reason
+    assert node.get_parameter('use_sim_time').value is False
+    assert not node.get_clock().ros_time_is_active
     names = [n for n in node._parameters if n != 'use_sim_time']
     assert names, 'no parameters declared'
     for name in names:
@@ -65,20 +72,4 @@ def test_every_parameter_is_read_only_after_start_up(ros, module, cls, tmp_path)
         assert desc.read_only and desc.description, name
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             assert desc.floating_point_range or desc.integer_range, name
-
-
-@pytest.mark.parametrize('module, cls', NODES)
-def test_use_sim_time_is_fixed_at_start_up(ros, module, cls, tmp_path):
-    """A node on the wall clock cannot be switched to a sim clock that nobody publishes
-    (its timers and its watchdog would stand still), nor the other way round."""
-    from rclpy.parameter import Parameter
-    node_cls = getattr(importlib.import_module(module), cls)
-    params = {'use_sim_time': False}
-    if cls == 'ModelAdapter':
-        params['version_dir'] = str(tmp_path / 'versions')
-    node = ros.make(node_cls, params)
-    res = node.set_parameters([Parameter('use_sim_time', value=True)])[0]
-    assert not res.successful and 'fixed at start-up' in res.reason, res.reason
-    assert node.get_parameter('use_sim_time').value is False
-    assert not node.get_clock().ros_time_is_active
 

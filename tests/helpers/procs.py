@@ -17,11 +17,12 @@ def ros_env(domain_id: int) -> dict:
 class Proc:
     """A child process whose merged output is collected in a file."""
 
-    def __init__(self, cmd, domain_id, log_path, env=None):
+    def __init__(self, cmd, domain_id, log_path, env=None, preexec_fn=None):
         self.log_path = log_path
         self._log = open(log_path, 'w')
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
-                                     env=env or ros_env(domain_id), start_new_session=True)
+                                     env=env or ros_env(domain_id), start_new_session=True,
+                                     preexec_fn=preexec_fn)
 
     def output(self) -> str:
         with open(self.log_path) as f:
