@@ -177,7 +177,8 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
         def pct(key):
             return '-' if e.get(key) is None else '%.0f %%' % (100 * e[key])
         srows.append([e['strategy'],
-                      ' '.join('%s=%s' % kv for kv in e['parameters'].items()) or '-',
+                      '-' if e['strategy'] == 'baseline' else
+                      ' '.join('%s=%s' % kv for kv in e['parameters'].items()) or 'yaml',
                       '%.3f' % (MM * e['median_height_sd']), '%.3f' % (MM * e['median_width_sd']),
                       '-' if 'median_height_ratio' not in e else '%.2f' % e['median_height_ratio'],
                       '-' if 'worst_height_ratio' not in e else '%.2f' % e['worst_height_ratio'],
