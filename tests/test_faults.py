@@ -227,7 +227,8 @@ class GraphRun:
         run = str(tmp_path / 'run')
         self.bag = os.path.join(run, 'bag')
         overrides = {'cell_sim': {'seed': 0}, 'profile_processor': {'reliable_input': True},
-                     'geometry_controller': {'prediction_timeout': 0.5},
+                     'geometry_controller': {'prediction_timeout': 0.5,
+                                             'first_prediction_timeout': 1.5},
                      'bag_recorder': {'bag_path': self.bag},
                      'model_adapter': {'version_dir': os.path.join(run, 'models')},
                      'build_sequencer': {'state_file': os.path.join(run, 'state.json')}}

@@ -71,7 +71,8 @@ def test_baseline_build_completes_and_prints_table(baseline):
     # what the job sets over the YAML files is said, not silent
     said = [line for line in stdout.splitlines()
             if line.startswith('parameters set over the YAML files: ')]
-    assert said and 'geometry_controller: prediction_timeout=0.5' in said[0], stdout[:2000]
+    assert said and ('geometry_controller: first_prediction_timeout=1.5, prediction_timeout=0.5'
+                     in said[0]), stdout[:2000]
     for st in result['layers']:
         assert 0.0 < st['height_sd'] < 0.002 and 0.0 < st['width_sd'] < 0.002
         assert 0.0012 < st['mean_layer_height'] < 0.0026

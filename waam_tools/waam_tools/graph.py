@@ -102,9 +102,10 @@ def bringup_overrides(run_dir: str, sim: bool = True, seed: int = 0,
     """What `waam bringup` (and the launch file) set over the YAML files, per node.
 
     The plant seed and pace; on the simulated cell the scanner taken reliably and a
-    prediction timeout of 0.5 s (in lockstep the sim clock waits for the command, so a
-    loaded machine must not turn into missing predictions; a real cell keeps the YAML's
-    50 ms); the model file; the fine-tuned versions and the resumable build state in the
+    prediction timeout of 0.5 s and 1.5 s at period 0 of a layer, whose prediction comes
+    with the layer start input (in lockstep the sim clock waits for the command, below
+    cell_sim's lockstep_timeout of 2 s, so a loaded machine must not turn into missing
+    predictions; a real cell keeps the YAML's 50 ms and 1 s); the model file; the fine-tuned versions and the resumable build state in the
     run folder; the recorder's bag (`bag` None: no recorder, '' : run_dir/bag); the Fronius
     driver and cell settings when `fronius_port` is given.
     """
@@ -112,7 +113,7 @@ def bringup_overrides(run_dir: str, sim: bool = True, seed: int = 0,
         'cell_sim': {'seed': int(seed), 'real_time_factor': float(real_time_factor)}}
     if sim:
         o['profile_processor'] = {'reliable_input': True}
-        o['geometry_controller'] = {'prediction_timeout': 0.5}
+        o['geometry_controller'] = {'prediction_timeout': 0.5, 'first_prediction_timeout': 1.5}
     if model:
         o['rnn_prediction'] = {'model_path': model}
         o['model_adapter'] = {'model_path': model}
