@@ -25,6 +25,9 @@ L = 0.11
 GRID = np.linspace(0.0, L, 221)
 J = np.array([[-0.079, 0.0069], [-0.46, 0.062]])   # m per m/s, about the plant's at u*
 PERIODS = 30
+#: s, the longest wait for one message to be taken (a reliable sample lost on the wire of a
+#: loaded machine is sent again at the writer's next heartbeat, 3 s later)
+WAIT_S = 20.0
 
 
 def plans():
@@ -70,7 +73,7 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
                                    s=GRID.tolist(), target_height=p['target_height'].tolist(),
                                    previous_height=p['previous_height'].tolist(),
                                    active=True))
-        assert ros.spin_until(lambda: node.plan is not None and node.plan.layer == layer, 10.0)
+        assert ros.spin_until(lambda: node.plan is not None and node.plan.layer == layer, WAIT_S)
         # the core: the same layer start
         prev = PreviousLayer(GRID, p['previous_height'], substrate=layer == 0)
         th = p['target_height']
@@ -82,7 +85,7 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
             if layer > 0:
                 fb.finish_layer()
             fb.start_layer(direction, learn=False)
-        core.start_layer(make_strategy('rnn', cfg), layer, direction, L, target,
+        core.start_layer(make_strategy('rnn', cfg), direction, L, target,
                          cfg.u_nominal, fb)
         s = 0.0 if direction > 0 else L
         for k in range(PERIODS):
@@ -90,7 +93,7 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
             t_ns = int(round(t * 1e9))
             # the torch state and, with feedback, a measurement behind the torch
             torch.publish(TorchState(s=s, direction=direction, path_length=L, moving=True))
-            assert ros.spin_until(lambda: node.torch is not None and node.torch.s == s, 5.0)
+            assert ros.spin_until(lambda: node.torch is not None and node.torch.s == s, WAIT_S)
             if fb is not None and k >= 3:
                 s_m = s - direction * 0.004
                 y_m = (0.0018 + 2e-4 * rng.standard_normal(), 0.0052 + 2e-4 *
@@ -98,7 +101,7 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
                 n = len(node.feedback._meas)
                 geo.publish(BeadGeometry(header=Header(stamp=stamp), layer=layer, s=s_m,
                                          layer_height=y_m[0], width=y_m[1], valid=True))
-                assert ros.spin_until(lambda: len(node.feedback._meas) > n, 5.0)
+                assert ros.spin_until(lambda: len(node.feedback._meas) > n, WAIT_S)
                 fb.measure(s_m, y_m)
             ybar = [0.0018 + 3e-4 * rng.standard_normal(), 0.0052 + 4e-4 * rng.standard_normal()]
             jac = J * (1.0 + 0.1 * rng.standard_normal((2, 2)))
@@ -110,17 +113,19 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
                                          free_response=ybar, jacobian=jac.ravel().tolist(),
                                          model_version=1, input_applied=list(u_pred),
                                          horizon=[horizon, horizon]))
-            assert ros.spin_until(lambda: t_ns in node._predictions, 5.0)
+            assert ros.spin_until(lambda: t_ns in node._predictions, WAIT_S)
             n = len(cmds)
             wfs.publish(WireFeedState(header=Header(stamp=stamp), period=k, arc_on=True,
                                       layer=layer, applied=0.0 if applied is None else applied))
-            assert ros.spin_until(lambda: len(cmds) > n and len(steps) > n, 5.0), 'no command'
+            assert ros.spin_until(lambda: len(cmds) > n and len(steps) > n, WAIT_S), 'no command'
             cmd, step = cmds[-1], steps[-1]
             res = core.step(k, s, (np.array(ybar), jac), horizon,
                             applied_wire_feed=0.0 if applied is None else applied,
                             prediction_input=np.array(u_pred), now=t)
             assert (cmd.torch_speed, cmd.wire_feed_rate) == (float(res.u[0]),
-                                                             float(res.u[1])), (layer, k)
+                                                             float(res.u[1])), \
+                (layer, k, list(step.input_previous), res.u_prev.tolist(),
+                 step.fallback_reason, res.out.reason.value)
             assert step.s_target == res.s_target, (layer, k)
             assert list(step.input_previous) == [float(v) for v in res.u_prev], (layer, k)
             assert list(step.target) == [float(v) for v in res.out.y_target], (layer, k)

@@ -224,13 +224,15 @@ class BuildSequencer(Node):
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _wait(self, predicate, timeout: float, goal=None) -> bool:
-        """Poll `predicate` until true (True) or `timeout` wall seconds (False)."""
+    def _wait(self, predicate, timeout: float, goal=None, stoppable: bool = True) -> bool:
+        """Poll `predicate` until true (True) or `timeout` wall seconds (False); a stop of
+        the node (when `stoppable`) or a cancel of `goal` ends the wait early (False)."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if predicate():
                 return True
-            if self._stopping or (goal is not None and goal.is_cancel_requested):
+            if (stoppable and self._stopping) or \
+                    (goal is not None and goal.is_cancel_requested):
                 return False
             time.sleep(0.01)
         return predicate()
@@ -272,24 +274,11 @@ class BuildSequencer(Node):
         if not client.wait_for_service(timeout_sec=find_s):
             return None
         future = client.call_async(request)
-        if by is None:
-            answered = self._wait(future.done, answer_s)
-        else:
-            answered = self._wait_until(future.done, by)
-        if not answered:
+        # while stopping, the answer is waited for within the deadline, not cut short
+        if not self._wait(future.done, answer_s, stoppable=by is None):
             client.remove_pending_request(future)
             return None
         return future.result()
-
-    @staticmethod
-    def _wait_until(predicate, deadline: float) -> bool:
-        """Poll `predicate` until true or time.monotonic() reaches `deadline` (not cut
-        short by the stop, unlike _wait)."""
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            time.sleep(0.01)
-        return predicate()
 
     def _arc(self, on: bool):
         return self._call(self._arc_client, SetBool.Request(data=on))

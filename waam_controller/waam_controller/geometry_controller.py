@@ -128,7 +128,6 @@ class GeometryController(Node):
         self.plan = None
         self.prev = None
         self.torch = None
-        self.last_command = None
         self.fallbacks = {}
         self._predictions = {}
         self._pending = None
@@ -203,9 +202,8 @@ class GeometryController(Node):
         else:
             self.strategy = make_strategy(name, self.config, loglog=self.loglog)
             u_start = self.config.u_nominal
-        self.last_command = None
         self._start_feedback(msg, name)
-        self.core.start_layer(self.strategy, msg.layer, msg.direction, msg.path_length,
+        self.core.start_layer(self.strategy, msg.direction, msg.path_length,
                               self._target, u_start,
                               self.feedback if self._fb_layer == msg.layer else None)
         if self._early is not None and self._early.layer == msg.layer:
@@ -319,7 +317,8 @@ class GeometryController(Node):
             self._check_mask(pred)
             # dh* where the torch will be when the predicted dh is laid (horizon periods on)
             horizon = min(max(int(pred.horizon[0]), 1), MAX_TARGET_HORIZON)
-            u_pred = np.array(pred.input_applied, dtype=float)
+            if k == 0:  # the layer start input the prediction was made about
+                u_pred = np.array(pred.input_applied, dtype=float)
         elif self._predictions:
             age = (t_ns - max(self._predictions)) * 1e-9
         for queued in drain(self._torch_sub, 100):  # a torch state queued behind this tick
@@ -347,7 +346,6 @@ class GeometryController(Node):
             ProcessCommand.MODE_FALLBACK_LOGLOG if self.config.fallback == 'loglog'
             else ProcessCommand.MODE_FALLBACK_HOLD)
         self._cmd_pub.publish(cmd)
-        self.last_command = cmd
         step = ControlStep()
         step.header = cmd.header
         step.layer, step.period = plan.layer, k

@@ -53,7 +53,7 @@ def test_panel_plants_load_by_name_and_bad_seeds_are_refused():
         load_plant('panel:1', 'material_er316l')
     assert parse_seeds('held-out') == list(HELD_OUT_SEEDS)
     assert parse_seeds('1, 4-6,4') == [1, 4, 5, 6]
-    for bad in ('', 'a', '5-2', '-3'):
+    for bad in ('', 'a', '5-2', '-3', '2147483648'):
         with pytest.raises(ValueError):
             parse_seeds(bad)
 

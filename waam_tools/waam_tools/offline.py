@@ -103,11 +103,12 @@ def prediction_options(params) -> dict:
     return out
 
 
-def json_path_problem(path) -> str:
-    """Why a --json path cannot be written (checked before the work is done), or ''."""
+def json_path_problem(path, option: str = '--json') -> str:
+    """Why an output file path cannot be written (checked before the work is done), or ''."""
     folder = os.path.dirname(os.path.abspath(path)) or '.'
     if os.path.isdir(path) or not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-        return '--json %s cannot be written (no such folder, not writable, or a folder)' % path
+        return '%s %s cannot be written (no such folder, not writable, or a folder)' % (
+            option, path)
     return ''
 
 
@@ -124,9 +125,9 @@ def check_args(args) -> str:
     if args.plot and not args.panel:
         return '--plot draws a panel run (--panel SEEDS)'
     if args.plot:
-        why = json_path_problem(args.plot)
+        why = json_path_problem(args.plot, '--plot')
         if why:
-            return why.replace('--json', '--plot')
+            return why
     return json_path_problem(args.json) if args.json else ''
 
 

@@ -115,9 +115,6 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
     from waam_sim_hw.core.panel import draw_plant, parse_seeds
     try:
         seeds = parse_seeds(args.panel)
-        for s in seeds:            # refuse a bad seed before any build; family per seed
-            if s > 2 ** 31 - 1:
-                raise ValueError('panel seed %d is too large' % s)
     except ValueError as err:
         print('waam offline: --panel: %s' % err, file=sys.stderr)
         return 2
@@ -132,24 +129,19 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
                               args.layers, args.seed, args.dwell))
     t0 = time.perf_counter()
     results = []
+    pool = ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 else None
     try:
-        if args.jobs > 1:
-            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                for res in pool.map(_build, tasks):
-                    results.append(res)
-                    if args.progress:
-                        print('  plant %d %s done in %.1f s' % (res['seed'], res['strategy'],
-                                                                res['wall_s']), file=sys.stderr)
-        else:
-            for task in tasks:
-                results.append(_build(task))
-                if args.progress:
-                    r = results[-1]
-                    print('  plant %d %s done in %.1f s' % (r['seed'], r['strategy'],
-                                                            r['wall_s']), file=sys.stderr)
+        for res in (pool.map if pool else map)(_build, tasks):
+            results.append(res)
+            if args.progress:
+                print('  plant %d %s done in %.1f s' % (res['seed'], res['strategy'],
+                                                        res['wall_s']), file=sys.stderr)
     except ValueError as err:    # a seed with no viable plant
         print('waam offline: --panel: %s' % err, file=sys.stderr)
         return 1
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     wall = time.perf_counter() - t0
     base = {r['seed']: r['summary'] for r in results if r['strategy'] == 'baseline'}
     rows = []

@@ -71,12 +71,10 @@ class ControlPeriod:
         self.last_u: Optional[np.ndarray] = None
         self.direction = 1
         self.length = 0.0
-        self.layer = None
         self._target: Optional[Callable[[float], np.ndarray]] = None
         self.feedback: Optional[LayerFeedback] = None
-        self.mask: Optional[Tuple[bool, bool]] = None
 
-    def start_layer(self, strategy: Strategy, layer: int, direction: int, length: float,
+    def start_layer(self, strategy: Strategy, direction: int, length: float,
                     target: Callable[[float], np.ndarray],
                     u_start: Optional[np.ndarray] = None,
                     feedback: Optional[LayerFeedback] = None) -> np.ndarray:
@@ -85,7 +83,6 @@ class ControlPeriod:
         path position s, `feedback` (opened for this layer) corrects the model strategies'
         predictions. Returns the layer's start input."""
         self.strategy = strategy
-        self.layer = layer
         self.direction = 1 if direction >= 0 else -1
         self.length = float(length)
         self._target = target
@@ -153,5 +150,5 @@ class ControlPeriod:
         res = PeriodResult(k, float(s_now), float(s_target), u_prev, out, corr)
         if corr is not None and not res.fell_back:
             fb.record(float(s_target), res.predicted_model, corr)
-        self.last_u = np.array(out.u, dtype=float)
+        self.last_u = out.u          # a fresh array of the step, not changed after
         return res

@@ -58,6 +58,8 @@ TRAINING_SEEDS = tuple(range(0, 30))
 #: plants a default is reported on (never used to choose one)
 HELD_OUT_SEEDS = tuple(range(1000, 1021))
 MAX_DRAWS = 20
+#: the largest panel seed (a plant seed of cell_sim's range)
+MAX_SEED = 2 ** 31 - 1
 
 # family -> {parameter: (low, high)}
 RANGES: Dict[str, Dict[str, Tuple[float, float]]] = {
@@ -216,9 +218,9 @@ def parse_seeds(text: str) -> List[int]:
         except ValueError:
             raise ValueError("panel seeds %r are invalid; allowed: 'held-out', 'training', "
                              "N, A-B or a comma-separated list of those" % (text,)) from None
-    if not seeds or any(s < 0 for s in seeds) or len(seeds) > 10000:
-        raise ValueError('panel seeds %r are invalid; allowed: 1 to 10000 seeds >= 0'
-                         % (text,))
+    if not seeds or any(not 0 <= s <= MAX_SEED for s in seeds) or len(seeds) > 10000:
+        raise ValueError('panel seeds %r are invalid; allowed: 1 to 10000 seeds in [0, %d]'
+                         % (text, MAX_SEED))
     return list(dict.fromkeys(seeds))
 
 

@@ -266,7 +266,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                 fb.start_layer(direction, learn=strategy == 'rnn_adaptive')
                 st['s_measured'] = None
                 st['s_start'] = s_now
-            core.start_layer(strat, layer, direction, length,
+            core.start_layer(strat, direction, length,
                              lambda s, i=layer, prev=prev_layer: layer_target(
                                  planner, i, prev, s, cfg.dh_max_target, w_star),
                              u_start, fb)
