@@ -268,13 +268,14 @@ class BuildSequencer(Node):
         deadline of the abort path (ABORT_DEADLINE_S) and waits for its answer within it."""
         by = self._abort_by
         if by is None:
-            find_s, answer_s = min(5.0, self.p['service_timeout']), self.p['service_timeout']
+            find_s = min(5.0, self.p['service_timeout'])
         else:
-            find_s = answer_s = max(0.0, by - time.monotonic())
+            find_s = max(0.0, by - time.monotonic())
         if not client.wait_for_service(timeout_sec=find_s):
             return None
         future = client.call_async(request)
-        # while stopping, the answer is waited for within the deadline, not cut short
+        # while stopping, the answer is waited for up to the deadline, not cut short
+        answer_s = self.p['service_timeout'] if by is None else max(0.0, by - time.monotonic())
         if not self._wait(future.done, answer_s, stoppable=by is None):
             client.remove_pending_request(future)
             return None
