@@ -122,6 +122,14 @@ def _check(p: Param, value: Any) -> None:
                                      % (p.name, value, p.allowed()))
 
 
+def checked_value(p: Param, value: Any) -> Any:
+    """``value`` in the parameter's declared type, or ParameterError naming it and its range
+    (the check `declare_all` makes, for tools that take node parameters off the graph)."""
+    value = _coerce(p, value)
+    _check(p, value)
+    return value
+
+
 FIXED_AT_START = ('use_sim_time',)
 
 

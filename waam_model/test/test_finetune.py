@@ -247,3 +247,42 @@ def test_offset_of_a_recurrent_model_is_the_minimum_of_the_loss(pretrained, drif
     if lam == 1.0:
         near = finetune(pretrained, drifted_layer, scope='offset', lam=0.0).candidate
         assert float((bias.detach() - d0).norm()) < float((near.out.bias.detach() - d0).norm())
+
+
+@pytest.mark.parametrize('structure', ['gru', 'narx'])
+def test_output_scope_changes_only_the_output_layer(structure, drifted_layer):
+    """scope='output' moves the last layer's weight and bias, nothing else."""
+    seqs = make_synthetic(6, 80, seed=1)
+    m = make_model(structure, 4, compute_normalisation(seqs), seed=0)
+    train(m, seqs, epochs=40, lr=1e-2, progress=False)
+    res = finetune(m, drifted_layer, scope='output', lam=1e-3, epochs=80, lr=1e-2)
+    last = 'lin3' if structure == 'narx' else 'out'
+    old, new = dict(m.named_parameters()), dict(res.candidate.named_parameters())
+    changed = {k for k in old if not torch.equal(old[k], new[k])}
+    assert changed == {last + '.weight', last + '.bias'}
+    assert res.err_new < res.err_old
+
+
+@pytest.mark.parametrize('lam', [0.0, 0.01, 1.0])
+def test_output_layer_of_a_recurrent_model_is_the_minimum_of_the_loss(pretrained,
+                                                                      drifted_layer, lam):
+    """For rnn/gru/lstm the output layer is a ridge regression solved exactly: the gradient of
+    the fit loss with the regulariser is zero there, and a larger lam stays nearer the old
+    layer."""
+    from waam_model.core.training import Batch, masked_mse
+    res = finetune(pretrained, drifted_layer, scope='output', lam=lam)
+    cand = res.candidate
+    assert res.loss[-1] < res.loss[0]
+    batch = Batch(cand, drifted_layer)
+    fit = holdout_masks(drifted_layer, 0.25, batch.un.shape[1])[0]
+    fit_b = batch.with_mask(torch.as_tensor(fit, dtype=batch.mask.dtype))
+    c0, d0 = pretrained.out.weight.detach(), pretrained.out.bias.detach()
+    c, d = cand.out.weight, cand.out.bias
+    loss = (masked_mse(cand.forward_norm(batch.un), fit_b)
+            + lam * (((c - c0) ** 2).sum() + ((d - d0) ** 2).sum()))
+    grads = torch.autograd.grad(loss, [c, d])
+    assert max(float(g.abs().max()) for g in grads) < 1e-4
+    assert res.distance > 1e-3
+    if lam == 1.0:
+        near = finetune(pretrained, drifted_layer, scope='output', lam=0.0)
+        assert res.distance < near.distance

@@ -5,6 +5,7 @@
   waam campaign  data collection: thin walls over the operating box, one bag per wall
   waam train     train a process model (and the log-log baseline) on bags or CSV
   waam ablation  train every structure and size, the paper's comparison tables
+  waam predict   apply a trained model to recorded builds, as it was trained, with its errors
   waam experiment  the paper's comparison: the four strategies build the same wall, a bag
                  each, then the report
   waam evaluate  recompute every figure and table of the report from bags alone
@@ -378,6 +379,8 @@ def make_parser() -> argparse.ArgumentParser:
     from waam_tools.train import add_ablation_parser, add_train_parser
     add_train_parser(sub)
     add_ablation_parser(sub)
+    from waam_tools.predict import add_predict_parser
+    add_predict_parser(sub)
     p = sub.add_parser('experiment', help="the paper's comparison of the four strategies")
     _graph_args(p)
     p.add_argument('--strategies', default=','.join(STRATEGY_ORDER),
@@ -432,7 +435,7 @@ def check_args(args) -> str:
     if isinstance(out, str) and out and os.path.exists(out) and not os.path.isdir(out):
         return '--out %s is a file, not a folder' % out
     path = getattr(args, 'json', None)
-    if path and job not in ('train', 'ablation'):
+    if path and job not in ('train', 'ablation', 'predict'):
         why = json_path_problem(path)
         if why:
             return why

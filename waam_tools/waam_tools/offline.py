@@ -78,6 +78,32 @@ PREDICTION_PARAMS = {'prediction_horizon': 'horizon', 'layer_start_input': 'star
                      'layer_start_regularisation': 'start_regularisation'}
 
 
+#: model_adapter parameters that `waam offline` honours, as `model_adapter.NAME` (the
+#: fine-tuning of rnn_adaptive), with the keyword of `waam_model.core.finetune.finetune`.
+ADAPTER_PARAMS = {'model_adapter.n_layers': 'n_layers', 'model_adapter.scope': 'scope',
+                  'model_adapter.regularisation': 'lam', 'model_adapter.epochs': 'epochs',
+                  'model_adapter.learning_rate': 'lr',
+                  'model_adapter.holdout_fraction': 'holdout_frac',
+                  'model_adapter.max_sensitivity_ratio': 'max_sensitivity_ratio',
+                  'model_adapter.seed': 'seed'}
+
+
+def adapter_options(params) -> dict:
+    """simulate_build's finetune_options from model_adapter parameters, checked against the
+    ranges the node declares."""
+    from waam_common.params import checked_value, ParameterError
+    from waam_model.model_adapter import PARAMS
+    declared = {p.name: p for p in PARAMS}
+    out = {}
+    for key, kw in ADAPTER_PARAMS.items():
+        if key in params:
+            try:
+                out[kw] = checked_value(declared[key.split('.', 1)[1]], params[key])
+            except ParameterError as err:
+                raise ValueError('model_adapter %s' % err) from None
+    return out
+
+
 def prediction_options(params) -> dict:
     """simulate_build's horizon / start_input from rnn_prediction parameters, checked."""
     out = {}
@@ -157,19 +183,24 @@ def cmd_offline(args) -> int:
         return 2
     try:
         points = sweep_points(args.set, args.sweep,
-                              {**NODE_PARAMS, **FEEDBACK_PARAMS, **PREDICTION_PARAMS})
+                              {**NODE_PARAMS, **FEEDBACK_PARAMS, **PREDICTION_PARAMS,
+                               **ADAPTER_PARAMS})
         base = read_node_params(
             args.params or config_path('waam_controller:geometry_controller.yaml'))
         pred = read_node_params(args.prediction_params
                                 or config_path('waam_model:rnn_prediction.yaml'))
         base.update({k: pred[k] for k in PREDICTION_PARAMS if k in pred})
+        adapter = read_node_params(config_path('waam_model:model_adapter.yaml'))
+        base.update({k: adapter[k.split('.', 1)[1]] for k in ADAPTER_PARAMS
+                     if k.split('.', 1)[1] in adapter})
         configs = []
         for point in points:
             merged = dict(base)
             merged.update(point)
             configs.append((point, ControllerConfig.from_node_params(merged).validate(),
                             FeedbackConfig.from_node_params(merged).validate(),
-                            prediction_options(merged)))
+                            dict(prediction_options(merged),
+                                 finetune_options=adapter_options(merged))))
         load_plant(args.plant, args.preset)  # refuse a bad plant before any build
     except (ValueError, OSError, KeyError, TypeError) as err:
         print('waam offline: %s' % err, file=sys.stderr)

@@ -63,14 +63,14 @@ from waam_common.tables import format_table
 from waam_model.core import (compute_normalisation, Dataset, evaluate, fit_sequences, LogLogModel,
                    make_model, ModelFileError, save_dataset, save_model, select, split_keys,
                    STRUCTURES, time_per_step, train)
-from waam_model.core.basis import BASES, detect_basis, resample_to_period
+from waam_model.core.apply import CONTROL_PERIOD, prepare_sequences
+from waam_model.core.basis import BASES
 from waam_model.core.dataset import check_physical
-from waam_model.core.context import available, check_inputs, CONTEXT_NAMES, derive_context, PAPER_INPUTS
+from waam_model.core.context import available, check_inputs, CONTEXT_NAMES, PAPER_INPUTS
 from waam_model.data import load_sequences
 
 #: Context a model gets with ``--model-inputs context`` (what the data have of these).
 DEFAULT_CONTEXT = tuple(n for n in CONTEXT_NAMES if n != 'layer')
-CONTROL_PERIOD = 0.1
 
 METRIC_KEYS = ('mse_norm', 'mae_dh', 'p95_dh', 'mae_w', 'p95_w')
 ERROR_SIZE = 16
@@ -254,19 +254,12 @@ def prepare_data(args: argparse.Namespace) -> Dataset:
         why = check_physical(q)
         if why is not None:
             raise ValueError(f'build {q.build!r} {why}')
-    kind, step = (detect_basis(seqs, CONTROL_PERIOD) if args.sample_basis == 'auto'
-                  else (args.sample_basis, None))
-    args.basis = {'kind': 'time', 'period': CONTROL_PERIOD}
-    if kind == 'distance':
-        if step is None:
-            step = float(np.median(np.concatenate([np.abs(np.diff(q.s)) for q in seqs
-                                                   if len(q) > 1])))
-        seqs = resample_to_period(seqs, step, CONTROL_PERIOD)
-        args.basis['resampled_from'] = {'kind': 'distance', 'step': step}
+    seqs, args.basis = prepare_sequences(seqs, args.sample_basis, CONTROL_PERIOD)
+    if 'resampled_from' in args.basis:
+        step = args.basis['resampled_from']['step']
         print(f'data: rows are path segments of {1e3 * step:.3g} mm, resampled to '
               f'{CONTROL_PERIOD} s control periods (each segment\'s measurement on the '
               f'period at its centre)')
-    derive_context(seqs)
     builds = {q.build for q in seqs}
     unknown = [b for b in args.test_builds if b not in builds]
     if unknown:
@@ -410,7 +403,7 @@ def _train_job(args: argparse.Namespace) -> int:
         metrics['test'] = {k: met_test[k] for k in METRIC_KEYS}
     pt = save_model(model, args.out / name, metadata={
         'version': 1, 'data_fingerprint': fp, 'metrics': metrics, 'created': _now(),
-        'sample_basis': args.basis})
+        'sample_basis': args.basis, 'split': ds.split})
     ll_path = args.out / 'loglog.json'
     if ll is not None:
         ll.save(ll_path)

@@ -27,6 +27,7 @@ _WHERE = {
     'constant_input_response': 'analysis',
     'evaluate': 'training',
     'fingerprint': 'dataset',
+    'check_sequences': 'apply',
     'fit_sequences': 'loglog',
     'holdout_masks': 'finetune',
     'identity_normalisation': 'models',
@@ -38,6 +39,7 @@ _WHERE = {
     'model_paths': 'io',
     'pad_batch': 'dataset',
     'predict_sequences': 'training',
+    'prepare_sequences': 'apply',
     'random_inputs': 'fastpath',
     'read_csv': 'dataset',
     'read_metadata': 'io',
@@ -68,11 +70,12 @@ def __getattr__(name):
 
 
 __all__ = [
-    'agreement', 'Batch', 'compute_normalisation', 'constant_input_response', 'CSV_COLUMNS',
+    'agreement', 'Batch', 'check_sequences', 'compute_normalisation', 'constant_input_response', 'CSV_COLUMNS',
     'Dataset', 'evaluate', 'FineTuneResult', 'fingerprint', 'fit_sequences',
     'holdout_masks', 'identity_normalisation', 'load_dataset', 'load_model', 'LogLogModel',
     'make_model', 'make_synthetic', 'masked_mse', 'model_paths', 'ModelFileError',
-    'OnlinePredictor', 'pad_batch', 'predict_sequences', 'ProcessModel', 'random_inputs',
+    'OnlinePredictor', 'pad_batch', 'predict_sequences', 'prepare_sequences', 'ProcessModel',
+    'random_inputs',
     'read_csv', 'read_metadata', 'regularisation_distance', 'save_dataset', 'save_model',
     'select', 'Sequence', 'settling_step', 'simulate', 'spectral_radius_along', 'split_by_group',
     'split_keys', 'state_norms', 'STRUCTURES', 'synthetic_plant', 'time_per_step', 'train',

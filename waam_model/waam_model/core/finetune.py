@@ -61,8 +61,8 @@ from .models import ProcessModel
 from .training import Batch, masked_mse
 
 
-#: What fine-tuning may change: every parameter, or the output offset only.
-SCOPES = ('all', 'offset')
+#: What fine-tuning may change: every parameter, the output layer, or the output offset only.
+SCOPES = ('all', 'output', 'offset')
 
 
 @dataclasses.dataclass
@@ -229,6 +229,9 @@ def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epoch
     if scope == 'offset':
         out = new.lin3 if new.structure == 'narx' else new.out
         params = [out.bias]
+    elif scope == 'output':
+        out = new.lin3 if new.structure == 'narx' else new.out
+        params = [out.weight, out.bias]
     else:
         params = list(new.parameters())
     theta_i = [p.detach().clone() for p in params]
@@ -249,6 +252,35 @@ def finetune(model: ProcessModel, seqs: List[Sequence], lam: float = 1e-2, epoch
             mse = float(masked_mse(new.forward_norm(batch.un), fit_b))
             fits.append(mse)
             losses.append(mse + lam * float((delta * delta).sum()))
+        epochs = 0
+    if scope == 'output' and new.structure != 'narx':
+        # y = C h + d with h independent of (C, d): the loss is a ridge regression of each
+        # output on [h, 1] with its prior at the current weights, solved in closed form
+        # (the Bayesian linear update of the output layer).
+        with torch.no_grad():
+            h, _ = new.rnn(batch.un)
+            phi = torch.cat([h, torch.ones_like(h[..., :1])], dim=-1).double()
+            n_all = float(fit_b.n_valid)
+            theta = torch.cat([new.out.weight, new.out.bias[:, None]], dim=1).double()
+            r0 = (batch.yn - new.forward_norm(batch.un)) * fit_b.mask
+            fits.append(float((r0 * r0).sum() / fit_b.n_valid))
+            losses.append(fits[-1])
+            eye = torch.eye(phi.shape[-1], dtype=phi.dtype)
+            for j in range(theta.shape[0]):
+                m = fit_b.mask[..., j].double()
+                if float(m.sum()) == 0.0:
+                    continue
+                pm = phi * m[..., None]
+                a = torch.einsum('btk,btl->kl', pm, phi) / n_all + lam * eye
+                b = torch.einsum('btk,bt->k', pm, batch.yn[..., j].double()) / n_all \
+                    + lam * theta[j]
+                theta[j] = torch.linalg.solve(a, b)
+            new.out.weight.copy_(theta[:, :-1].to(new.out.weight.dtype))
+            new.out.bias.copy_(theta[:, -1].to(new.out.bias.dtype))
+            mse = float(masked_mse(new.forward_norm(batch.un), fit_b))
+            fits.append(mse)
+            reg = sum(float(((p - p0) ** 2).sum()) for p, p0 in zip(params, theta_i))
+            losses.append(mse + lam * reg)
         epochs = 0
     if epochs > 0:  # Adam (creating it imports torch._dynamo: seconds, once per process)
         with torch.random.fork_rng(devices=[]):

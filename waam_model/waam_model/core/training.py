@@ -59,7 +59,8 @@ class TrainResult:
 
 
 class Batch:
-    """Padded, normalised tensors of a list of sequences for one model.
+    """Padded, normalised tensors of a list of sequences for one model (refused with
+    ValueError when the model cannot read them as it was trained: `apply.check_sequences`).
 
     Attributes:
         un: normalised inputs ``[N, T, 2]``.
@@ -70,6 +71,8 @@ class Batch:
     """
 
     def __init__(self, model: ProcessModel, seqs: List[Sequence], device=None):
+        from .apply import check_sequences
+        check_sequences(model, seqs)
         u, y, lengths = pad_batch(list(seqs), model.inputs)
         ref = model.u_mean
         dev = ref.device if device is None else torch.device(device)
@@ -248,21 +251,29 @@ def _mse(model: ProcessModel, batch: Batch, teacher_forcing: bool = False) -> fl
 
 
 @torch.no_grad()
-def predict_sequences(model: ProcessModel, seqs: List[Sequence]) -> List[np.ndarray]:
-    """Free-run predictions ``[T_i, 2]`` (m) for each sequence, every layer from ``x_0 = 0``."""
+def predict_sequences(model: ProcessModel, seqs: List[Sequence],
+                      one_step: bool = False) -> List[np.ndarray]:
+    """Predictions ``[T_i, 2]`` (m) for each sequence, every layer from ``x_0 = 0``: in free
+    run, or with ``one_step`` each one from the measured past (the NN-NARX's regressor filled
+    with the measured outputs; a recurrent model never reads its outputs, so both are the
+    same for it). The sequences must be what the model was trained on: control periods with
+    the context it declares (ValueError otherwise, see `apply.check_sequences`)."""
     seqs = list(seqs)
     if not seqs:
         return []
     model.eval()
     b = Batch(model, seqs)
-    yn = model.forward_norm(b.un)
+    teacher = b.yn_teacher if one_step and model.structure == 'narx' else None
+    yn = model.forward_norm(b.un, teacher)
     y = model.denormalise_y(yn).cpu().double().numpy()
     return [y[i, :len(q)].copy() for i, q in enumerate(seqs)]
 
 
 @torch.no_grad()
-def evaluate(model: ProcessModel, seqs: List[Sequence]) -> Dict[str, float]:
-    """Free-run prediction errors over ``seqs``.
+def evaluate(model: ProcessModel, seqs: List[Sequence], one_step: bool = False
+             ) -> Dict[str, float]:
+    """Free-run (or, with ``one_step``, one-step: see `predict_sequences`) prediction errors
+    over ``seqs``.
 
     Returns:
         ``mse_norm`` (normalised MSE, the training loss), ``mae_dh``, ``mae_w`` (mean absolute
@@ -273,7 +284,7 @@ def evaluate(model: ProcessModel, seqs: List[Sequence]) -> Dict[str, float]:
     seqs = list(seqs)
     if not seqs:
         raise ValueError('no sequences to evaluate')
-    preds = predict_sequences(model, seqs)
+    preds = predict_sequences(model, seqs, one_step)
     err = np.concatenate([p - q.y for p, q in zip(preds, seqs)])
     err[:, [not a for a in model.outputs_active]] = np.nan
     y_std = np.array(model.normalisation()['y_std'])

@@ -144,6 +144,9 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     ft_opts = {'lam': 0.01, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0,
                'scope': 'offset', 'max_sensitivity_ratio': 2.0}
     ft_opts.update(finetune_options or {})
+    ft_layers = int(ft_opts.pop('n_layers', 1))
+    if ft_layers < 1:
+        raise ValueError('finetune_options n_layers %r is invalid; allowed: >= 1' % ft_layers)
     u_nom = np.array(cfg.u_nominal, dtype=float)
     period = cfg.period
     strat = make_strategy(strategy, cfg, loglog=loglog)
@@ -210,14 +213,15 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                 ff_log.append(dict(res, layer=layer))
 
     def adapt(trace: LayerTrace):
+        """Fine-tune on the last `n_layers` layers, `trace` the one just laid."""
         nonlocal current_model, predictor
         if ft_opts.get('scope') == 'none':
             return
         from waam_model.core.dataset import Sequence
         from waam_model.core.finetune import finetune
-        seq = Sequence('closed-loop', trace.layer, trace.direction, trace.s, trace.u, trace.y,
-                       trace.context)
-        res = finetune(current_model, [seq], reference=model, **ft_opts)
+        seqs = [Sequence('closed-loop', tr.layer, tr.direction, tr.s, tr.u, tr.y, tr.context)
+                for tr in traces[-ft_layers:]]
+        res = finetune(current_model, seqs, reference=model, **ft_opts)
         tune_log.append({'layer': trace.layer, 'accepted': bool(res.accepted),
                          'err_old': float(res.err_old), 'err_new': float(res.err_new),
                          'seconds': float(res.seconds), 'reason': res.reason})
