@@ -26,7 +26,6 @@ printed; ``all`` (the default) takes every layer. ``--json PATH`` writes, in SI 
 
 import argparse
 from pathlib import Path
-import sys
 
 from waam_common.tables import format_table
 
