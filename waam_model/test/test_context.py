@@ -202,6 +202,10 @@ def test_train_on_lab_walls_warns_and_says_so_in_the_metadata(tmp_path, capsys):
     assert rep['test']['model']['n_dh'] == 7 * 24 and rep['test']['model']['mae_w'] is None
     assert rep['validation']['model']['mae_w'] is None      # not 0.000: no width at all
     assert 'test' in meta['metrics']
+    check = meta['control_check']
+    assert set(check) == {'dh/v_T', 'samples', 'fit_for_control'}   # v_W, w: not identified
+    assert 0.0 <= check['dh/v_T'] <= 1.0 and rep['control_check'] == check
+    assert 'sensitivity signs' in cap.out
 
 
 @pytest.mark.parametrize('argv, message', [

@@ -176,6 +176,14 @@ class RnnPrediction(Node):
                                    'data): flagged in every prediction'
                                    % ', '.join(n for n, x in zip(('dh', 'w'),
                                                                  self.not_predicted) if x))
+        check = meta.get('control_check')
+        if isinstance(check, dict) and check.get('fit_for_control') is False:
+            self.get_logger().warn(
+                'the model is marked not fit for control: its sensitivities d y / d u have '
+                'the process\'s signs on too few of its validation samples (%s); the '
+                'controller acts on them' % ', '.join(
+                    '%s %.0f %%' % (k, 100.0 * v) for k, v in sorted(check.items())
+                    if '/' in k and isinstance(v, (int, float))))
         self._info_pub.publish(self.info)
         self.horizon = tuple(
             n if n > 0 else auto for n, auto in

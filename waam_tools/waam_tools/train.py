@@ -26,6 +26,9 @@ Register the jobs with :func:`add_train_parser` and :func:`add_ablation_parser`;
     split             {by, val_frac, seed, n_train, n_val}: n_* in layers
     data_fingerprint  SHA-256 of the data set (core.dataset.fingerprint)
     training          {seconds, best_epoch}
+    control_check     the share of validation samples whose sensitivity d y / d u has the
+                      process's sign, per output/input ('dh/v_T', ...), 'samples' and
+                      'fit_for_control' (every share >= 95 %; also in the model metadata)
     validation        {model: METRICS, loglog: METRICS or null}
     METRICS           {mse_norm (dimensionless, outputs normalised with the training std),
                        mae_dh, p95_dh, mae_w, p95_w (m), n_dh, n_w (valid samples)}
@@ -394,6 +397,8 @@ def _train_job(args: argparse.Namespace) -> int:
     met = evaluate(model, va) if va else evaluate(model, tr)
     met_train = evaluate(model, tr)
     met_test = evaluate(model, te) if te else None
+    from waam_model.core.analysis import FIT_FOR_CONTROL_SHARE, sensitivity_signs
+    control = sensitivity_signs(model, va if va else tr)
     fp = ds.fingerprint()
     name = f'{args.structure}{args.size}'
     metrics = {k: met[k] for k in METRIC_KEYS}
@@ -403,7 +408,7 @@ def _train_job(args: argparse.Namespace) -> int:
         metrics['test'] = {k: met_test[k] for k in METRIC_KEYS}
     pt = save_model(model, args.out / name, metadata={
         'version': 1, 'data_fingerprint': fp, 'metrics': metrics, 'created': _now(),
-        'sample_basis': args.basis, 'split': ds.split})
+        'sample_basis': args.basis, 'split': ds.split, 'control_check': control})
     ll_path = args.out / 'loglog.json'
     if ll is not None:
         ll.save(ll_path)
@@ -421,6 +426,12 @@ def _train_job(args: argparse.Namespace) -> int:
     if te:
         rows += [_error_row(f'{name} test', met_test), _error_row('log-log test', ll_test)]
     print(format_table(ERROR_HEADERS, rows))
+    shares = ', '.join(f'{k} {100 * v:.0f} %' for k, v in control.items() if '/' in k)
+    print(f'sensitivity signs as the process\'s (more wire: higher, wider; faster: lower, '
+          f'narrower) on the {"validation" if va else "training"} samples: {shares}; '
+          + ('fit for control' if control['fit_for_control'] else
+             f'NOT fit for control (below {100 * FIT_FOR_CONTROL_SHARE:.0f} %), marked so in '
+             f'the metadata'))
     print(f'wrote {pt}, {pt.with_suffix(".json")}'
           + (f', {ll_path}' if ll_path else '') + f', {args.out / "dataset.npz"}')
     if args.json:
@@ -436,7 +447,7 @@ def _train_job(args: argparse.Namespace) -> int:
             'outputs': [n for n, a in zip(('dh', 'w'), model.outputs_active) if a],
             'training': {'seconds': res.seconds, 'best_epoch': res.best_epoch,
                          'epochs_run': res.epochs_run},
-            'train': {'model': met_train},
+            'train': {'model': met_train}, 'control_check': control,
             'validation': {'model': met, 'loglog': ll_met},
             'test': {'model': met_test, 'loglog': ll_test} if te else None})
     return 0

@@ -80,3 +80,50 @@ def settling_step(y: np.ndarray, rel_tol: float = 0.02) -> int:
     outside = np.any(np.abs(y - final) > rel_tol * scale, axis=1)
     idx = np.nonzero(outside)[0]
     return 0 if idx.size == 0 else int(idx[-1] + 1)
+
+
+#: The process's own signs of d y / d u (rows dh, w; columns v_T, v_W): more wire lays a
+#: higher and wider bead, faster travel a lower and narrower one (less metal and heat per
+#: length; paper Sec. II.A, and every bead-geometry study since).
+PRIOR_SIGNS = np.array([[-1.0, 1.0], [-1.0, 1.0]])
+SENSITIVITY_NAMES = (('dh', 'v_T'), ('dh', 'v_W'), ('w', 'v_T'), ('w', 'v_W'))
+#: Share of samples whose sign must agree with the prior, per entry, for a model to be
+#: called fit for control.
+FIT_FOR_CONTROL_SHARE = 0.95
+
+
+def sensitivity_signs(model: ProcessModel, seqs) -> dict:
+    """How often the model's input Jacobian ``J_k = d yhat_{k+1} / d u_k`` has the process's
+    signs (:data:`PRIOR_SIGNS`) along the given layers, each run free from ``x_0`` on its
+    inputs and context, as the controller linearises it.
+
+    Returns ``{'dh/v_T': share, ...}`` for each output the model predicts and each input
+    it identified (shares in [0, 1]), ``samples`` and ``fit_for_control``: every share at
+    least :data:`FIT_FOR_CONTROL_SHARE`.
+    """
+    from .context import input_matrix
+    seqs = [q for q in seqs if len(q)]
+    if not seqs:
+        raise ValueError('no samples to take the sensitivity over')
+    pred = OnlinePredictor.from_model(model)
+    n_c = len(model.inputs) - 2
+    jac = []
+    for q in seqs:
+        z = input_matrix(q, model.inputs)
+        pred.reset()
+        for k in range(len(q)):
+            c = z[k, 2:] if n_c else None
+            jac.append(pred.predict(q.u[k], c)[1])
+            pred.advance(q.u[k], c)
+    jac = np.stack(jac)
+    out = {'samples': int(jac.shape[0])}
+    ok = []
+    ident = list(model.identified)[:2]
+    for (y, u), (i, j) in zip(SENSITIVITY_NAMES, ((0, 0), (0, 1), (1, 0), (1, 1))):
+        if not model.outputs_active[i] or not ident[j]:
+            continue
+        share = float(np.mean(jac[:, i, j] * PRIOR_SIGNS[i, j] > 0.0))
+        out[f'{y}/{u}'] = share
+        ok.append(share >= FIT_FOR_CONTROL_SHARE)
+    out['fit_for_control'] = bool(ok) and all(ok)
+    return out
