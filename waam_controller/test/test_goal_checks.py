@@ -30,3 +30,17 @@ def test_defaults_and_in_range_goals_pass():
     assert check_goal(BuildPart.Goal(), GOAL_RANGES) is None
     assert check_goal(BuildPart.Goal(strategy='rnn', length=0.11, n_layers=3, dwell=-1.0,
                                      target_width=0.0052), GOAL_RANGES) is None
+
+
+def test_the_derived_layer_count_is_held_to_the_limit():
+    """1 m at 10 um per layer is 100 000 layers: refused, whether the heights come from the
+    goal or one of them from the parameters."""
+    lo, hi = GOAL_RANGES['layer_height']
+    goal = BuildPart.Goal(target_height=1.0, layer_height=max(1e-5, lo))
+    why = check_goal(goal, GOAL_RANGES)
+    assert why is not None and 'layers, above 10000' in why
+    why = check_goal(BuildPart.Goal(layer_height=max(1e-5, lo)), GOAL_RANGES,
+                     {'target_height': 1.0, 'layer_height': 0.0018})
+    assert why is not None and 'layers, above' in why
+    assert check_goal(BuildPart.Goal(target_height=0.05), GOAL_RANGES,
+                      {'target_height': 0.05, 'layer_height': 0.0018}) is None

@@ -78,7 +78,7 @@ PARAMS = [
 ]
 
 
-def check_goal(goal, ranges) -> Optional[str]:
+def check_goal(goal, ranges, defaults: Optional[dict] = None) -> Optional[str]:
     """Why a build_part goal cannot be built (a sentence naming the field), or None.
 
     Every given field (non-zero; ``dwell`` non-negative) must lie in the range of the
@@ -97,6 +97,14 @@ def check_goal(goal, ranges) -> Optional[str]:
     lo, hi = ranges['n_layers']
     if goal.n_layers > hi:
         return 'n_layers = %d is above %d' % (goal.n_layers, hi)
+    # the layers the plan derives (target height over layer height, the parameters where
+    # the goal leaves them 0) are held to the same limit
+    d = defaults or {}
+    height = float(goal.target_height) or float(d.get('target_height', 0.0))
+    layer_h = float(goal.layer_height) or float(d.get('layer_height', 0.0))
+    if height > 0.0 and layer_h > 0.0 and math.ceil(height / layer_h - 1e-9) > hi:
+        return ('target_height / layer_height = %g / %g m is %d layers, above %d'
+                % (height, layer_h, math.ceil(height / layer_h - 1e-9), hi))
     if goal.strategy and goal.strategy not in STRATEGIES:
         return 'unknown strategy %r' % goal.strategy
     if goal.strategy == 'program':
@@ -295,7 +303,7 @@ class BuildSequencer(Node):
         if self._busy:
             self.get_logger().warn('build_part refused: a build is running')
             return GoalResponse.REJECT
-        why = check_goal(goal, GOAL_RANGES)
+        why = check_goal(goal, GOAL_RANGES, self.p)
         if why is not None:
             self.get_logger().warn('build_part refused: %s' % why)
             return GoalResponse.REJECT

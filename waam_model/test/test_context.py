@@ -2,6 +2,7 @@
 import argparse
 import json
 import math
+import re
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
@@ -226,11 +227,18 @@ def test_train_refuses_impossible_requests_in_one_line(tmp_path, capsys, argv, m
     ('b,0,1,0.001,0.008,0.07,-5.0,0.005', 'dh=-5.0'),
     ('b,0,1,0.001,0.008,0.07,0.001,0.0', 'w=0.0'),
     ('b,0,2,0.001,0.008,0.07,0.001,0.005', 'direction=2'),
+    ('b,0,1,0.001,0.008,1e-300,0.001,0.005', 'v_W=1e-300'),
+    ('b,99999999999999999999,1,0.001,0.008,0.07,0.001,0.005', "layer='99999999999999999999'"),
+    ('b,-3,1,0.001,0.008,0.07,0.001,0.005', 'layer=-3 is outside'),
+    ('b,100001,1,0.001,0.008,0.07,0.001,0.005', 'layer=100001 is outside'),
+    ('b,0,1,0.001,0.008,0.07,0.001,0.005,1e300', 'temperature=1e+300 degC'),
+    ('b,0,1,0.001,0.008,0.07,0.001,0.005,nan,1.5', 'prev_dh=1.5 m'),
 ])
 def test_csv_rows_outside_physical_ranges_are_named(tmp_path, row, message):
     p = tmp_path / 'x.csv'
-    p.write_text('build,layer,direction,s,v_T,v_W,dh,w\n' + row + '\n')
-    with pytest.raises(ValueError, match=r'x\.csv:2: ' + message.replace('.', r'\.')):
+    extra = ',temperature' * (row.count(',') >= 8) + ',prev_dh' * (row.count(',') >= 9)
+    p.write_text('build,layer,direction,s,v_T,v_W,dh,w' + extra + '\n' + row + '\n')
+    with pytest.raises(ValueError, match=r'x\.csv:2: ' + re.escape(message)):
         read_csv(p)
 
 

@@ -165,3 +165,21 @@ def test_declared_size_beyond_the_limit_is_refused_before_building(tmp_path):
     js.write_text(json.dumps({**meta, 'size': 30000}))
     with pytest.raises(ModelFileError, match='size = 30000'):
         load_model(stem)
+
+
+def test_oversized_metadata_is_refused_before_it_is_read(tmp_path):
+    """A metadata file beyond the cap (a sparse 1 GB file here) is refused at its size."""
+    import os
+    import tracemalloc
+    from waam_model.core.io import METADATA_MAX_BYTES
+    pt = save_model(make_model('rnn', 3, NORM), tmp_path / 'm', {})
+    js = pt.with_suffix('.json')
+    os.truncate(js, 2**30)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ModelFileError, match='larger than %d bytes' % METADATA_MAX_BYTES):
+            load_model(pt)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 2 * METADATA_MAX_BYTES + 2**20

@@ -156,19 +156,31 @@ def test_offline_command_table_and_json(tmp_path):
     assert 'loop settle s' in r.stdout
 
 
-def test_offline_command_rejects_bad_input():
-    r = _waam('offline', '--strategies', 'baseline,pid', '--layers', '1')
-    assert r.returncode == 2 and 'pid' in r.stderr
-    r = _waam('offline', '--set', 'step_size=2.0', '--layers', '1')
-    assert r.returncode == 2 and 'alpha' in r.stderr
-    r = _waam('offline', '--set', 'gain=2.0', '--layers', '1')
-    assert r.returncode == 2 and "unknown parameter 'gain'" in r.stderr
+def test_offline_command_rejects_bad_input(capsys):
+    """Each refused before any build, exit 2, the message naming what is wrong (run in
+    this process: the job's own argument checks, as `waam offline` runs them)."""
+    from waam_tools.cli import make_parser
+
+    def offline(*argv):
+        args = make_parser().parse_args(['offline', *argv, '--layers', '1'])
+        code = args.func(args)
+        return code, capsys.readouterr().err
+
+    code, err = offline('--strategies', 'baseline,pid')
+    assert code == 2 and 'pid' in err
+    code, err = offline('--set', 'step_size=2.0')
+    assert code == 2 and 'alpha' in err
+    code, err = offline('--set', 'gain=2.0')
+    assert code == 2 and "unknown parameter 'gain'" in err
     for bad, name in (('prediction_horizon=1,99', 'prediction_horizon'),
                       ('prediction_horizon=0.5,1', 'prediction_horizon'),
                       ('layer_start_input=zero', 'layer_start_input'),
-                      ('layer_start_regularisation=-1', 'layer_start_regularisation')):
-        r = _waam('offline', '--set', bad, '--layers', '1')
-        assert r.returncode == 2 and name in r.stderr, (bad, r.stderr)
+                      ('layer_start_regularisation=-1', 'layer_start_regularisation'),
+                      ('model_adapter.scope=weights', "model_adapter parameter 'scope'"),
+                      ('model_adapter.regularisation=-1', "parameter 'regularisation'"),
+                      ('model_adapter.n_layers=0.5', "parameter 'n_layers'")):
+        code, err = offline('--set', bad)
+        assert code == 2 and name in err, (bad, err)
 
 
 def test_model_loop_response_tells_ringing_from_damping(models):

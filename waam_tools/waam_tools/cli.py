@@ -414,7 +414,7 @@ def check_args(args) -> str:
                                   and lo <= v <= hi):
             return '--%s %r is outside [%g, %g]' % (name.replace('_', '-'), v, lo, hi)
         return ''
-    from waam_tools.offline import json_path_problem
+    from waam_tools.offline import json_path_problem, out_dir_problem
     job = getattr(args, 'job', '')
     if job == 'offline':
         return ''  # checks its own (cmd_offline)
@@ -434,6 +434,10 @@ def check_args(args) -> str:
     out = getattr(args, 'out', None)
     if isinstance(out, str) and out and os.path.exists(out) and not os.path.isdir(out):
         return '--out %s is a file, not a folder' % out
+    if isinstance(out, str) and out:
+        why = out_dir_problem(out)
+        if why:
+            return why
     path = getattr(args, 'json', None)
     if path and job not in ('train', 'ablation', 'predict'):
         why = json_path_problem(path)

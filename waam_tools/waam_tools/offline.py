@@ -27,6 +27,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 import time
 
 from waam_common.tables import format_table
@@ -130,11 +131,40 @@ def prediction_options(params) -> dict:
 
 
 def json_path_problem(path, option: str = '--json') -> str:
-    """Why an output file path cannot be written (checked before the work is done), or ''."""
+    """Why an output file path cannot be written (checked before the work is done, by
+    creating a file beside it and opening it for appending if it exists), or ''."""
+    path = str(path)
     folder = os.path.dirname(os.path.abspath(path)) or '.'
-    if os.path.isdir(path) or not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-        return '%s %s cannot be written (no such folder, not writable, or a folder)' % (
-            option, path)
+    why = '%s %s cannot be written (no such folder, not writable, or a folder)' % (option, path)
+    if os.path.isdir(path) or not os.path.isdir(folder):
+        return why
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix='.waam-write-check-'):
+            pass
+        if os.path.exists(path):
+            with open(path, 'ab'):
+                pass
+    except OSError:
+        return why
+    return ''
+
+
+def out_dir_problem(path, option: str = '--out') -> str:
+    """Why an output folder cannot be made or written (its nearest existing ancestor must be
+    a folder one can create in, tried by creating one), or ''."""
+    path = os.path.abspath(str(path))
+    probe = path
+    while not os.path.exists(probe):
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    if not os.path.isdir(probe):
+        return '%s %s cannot be made: %s is a file, not a folder' % (option, path, probe)
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=probe, prefix='.waam-write-check-'))
+    except OSError as err:
+        return '%s %s cannot be written (%s)' % (option, path, err.strerror or err)
     return ''
 
 

@@ -44,7 +44,10 @@ CSV_COLUMNS = ('build', 'layer', 'direction', 's', 'v_T', 'v_W', 'dh', 'w')
 CSV_OPTIONAL = MEASURED_CONTEXT
 DATASET_FORMAT_VERSION = 2
 #: Plausible ranges of the data, SI units (a row outside them is refused, named).
+SPEED_MIN = 1e-4         # m/s, v_T and v_W (0.1 mm/s: slower is no deposition process)
 SPEED_MAX = 1.0          # m/s, v_T and v_W
+LAYER_MAX = 100000       # the largest layer index
+TEMPERATURE_RANGE = (-50.0, 3000.0)   # degC, the temperature column
 DH_LIMIT = 0.02          # m, |dh|
 WIDTH_MAX = 0.05         # m, w
 #: bytes, largest CSV file :func:`read_csv` accepts (checked before anything is read)
@@ -362,19 +365,35 @@ def _float(cell: str, name: str, where: str, allow_missing: bool) -> float:
     return val
 
 
-def _int(cell: str, name: str, where: str) -> int:
+def _int(cell: str, name: str, where: str, low: int = -LAYER_MAX, high: int = LAYER_MAX) -> int:
+    text = cell.strip()
     try:
-        return int(cell.strip())
+        value = int(text) if len(text) <= 12 else None
     except ValueError:
+        value = None
+    if value is None:
         raise ValueError(f'{where}: {name}={cell!r} is not an integer') from None
+    if not low <= value <= high:
+        raise ValueError(f'{where}: {name}={value} is outside [{low}, {high}]')
+    return value
+
+
+def _check_optional(where: str, name: str, v: float) -> None:
+    if math.isnan(v):
+        return
+    if name == 'temperature' and not TEMPERATURE_RANGE[0] <= v <= TEMPERATURE_RANGE[1]:
+        raise ValueError(f'{where}: temperature={v!r} degC is outside '
+                         f'[{TEMPERATURE_RANGE[0]:g}, {TEMPERATURE_RANGE[1]:g}] degC')
+    if name == 'prev_dh' and abs(v) > DH_LIMIT:
+        raise ValueError(f'{where}: prev_dh={v!r} m is outside +-{DH_LIMIT} m (heights in m)')
 
 
 def _check_row(where: str, vals: list) -> None:
     s_, vt, vw, dh, w = vals
     for name, v in (('v_T', vt), ('v_W', vw)):
-        if not 0.0 < v <= SPEED_MAX:
-            raise ValueError(f'{where}: {name}={v!r} m/s is outside (0, {SPEED_MAX}] m/s '
-                             f'(speeds in m/s, SI units)')
+        if not SPEED_MIN <= v <= SPEED_MAX:
+            raise ValueError(f'{where}: {name}={v!r} m/s is outside [{SPEED_MIN}, {SPEED_MAX}] '
+                             f'm/s (speeds in m/s, SI units)')
     if not math.isnan(dh) and abs(dh) > DH_LIMIT:
         raise ValueError(f'{where}: dh={dh!r} m is outside +-{DH_LIMIT} m (heights in m)')
     if not math.isnan(w) and not 0.0 < w <= WIDTH_MAX:
@@ -384,16 +403,18 @@ def _check_row(where: str, vals: list) -> None:
 def check_physical(q: Sequence) -> Optional[str]:
     """Why a sequence's values are physically impossible (a sentence), or None.
 
-    The ranges of the CSV format: speeds in (0, SPEED_MAX] m/s, |dh| <= DH_LIMIT, w in
-    (0, WIDTH_MAX] m (NaN: missing), s finite.
+    The ranges of the CSV format: speeds in [SPEED_MIN, SPEED_MAX] m/s, |dh| <= DH_LIMIT,
+    w in (0, WIDTH_MAX] m (NaN: missing), s finite, the layer index in [0, LAYER_MAX].
     """
+    if not 0 <= int(q.layer) <= LAYER_MAX:
+        return f'layer {q.layer} is outside [0, {LAYER_MAX}]'
     if not np.all(np.isfinite(q.s)):
         return f'layer {q.layer}: s is not finite'
     for j, name in enumerate(('v_T', 'v_W')):
-        bad = ~((q.u[:, j] > 0.0) & (q.u[:, j] <= SPEED_MAX))
+        bad = ~((q.u[:, j] >= SPEED_MIN) & (q.u[:, j] <= SPEED_MAX))
         if np.any(bad):
             return (f'layer {q.layer}: {name}={q.u[bad, j][0]!r} m/s is outside '
-                    f'(0, {SPEED_MAX}] m/s')
+                    f'[{SPEED_MIN}, {SPEED_MAX}] m/s')
     dh, w = q.y[:, 0], q.y[:, 1]
     bad = np.isfinite(dh) & (np.abs(dh) > DH_LIMIT) | np.isinf(dh)
     if np.any(bad):
@@ -488,14 +509,17 @@ def read_csv(path: PathLike) -> List[Sequence]:
             build = cell['build'].strip()
             if not build:
                 raise ValueError(f'{where}: build is empty')
-            layer = _int(cell['layer'], 'layer', where)
+            layer = _int(cell['layer'], 'layer', where, 0, LAYER_MAX)
             direction = _int(cell['direction'], 'direction', where)
             if direction not in (1, -1):
                 raise ValueError(f'{where}: direction={direction} must be 1 or -1')
             vals = [_float(cell[n], n, where, n in ('dh', 'w'))
                     for n in ('s', 'v_T', 'v_W', 'dh', 'w')]
             _check_row(where, vals)
-            vals += [_float(cell[n], n, where, True) for n in optional]
+            extra = [_float(cell[n], n, where, True) for n in optional]
+            for n, v in zip(optional, extra):
+                _check_optional(where, n, v)
+            vals += extra
             g = groups.setdefault((build, layer), {'direction': direction, 'rows': [],
                                                    'line': line})
             if g['direction'] != direction:

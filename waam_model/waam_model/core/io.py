@@ -43,6 +43,8 @@ from .models import make_model, ProcessModel, STRUCTURES
 #: Largest model a file may declare (hidden size or NARX history / width): checked before
 #: anything is allocated.
 MAX_SIZE = 1024
+#: bytes, the largest model metadata file read (checked before it is read whole)
+METADATA_MAX_BYTES = 16 * 1024 * 1024
 #: Largest weights file read, bytes.
 MAX_WEIGHTS_BYTES = 64 * 1024 * 1024
 
@@ -141,7 +143,12 @@ def read_metadata(path: PathLike) -> dict:
     if not js.is_file():
         raise ModelFileError(f'model metadata {js} does not exist')
     try:
-        meta = json.loads(js.read_text())
+        with open(js, 'rb') as fh:
+            raw = fh.read(METADATA_MAX_BYTES + 1)
+        if len(raw) > METADATA_MAX_BYTES:
+            raise ModelFileError(f'model metadata {js} is larger than {METADATA_MAX_BYTES} '
+                                 f'bytes: not a model file\'s')
+        meta = json.loads(raw.decode('utf-8'))
     except (OSError, ValueError) as exc:
         raise ModelFileError(f'model metadata {js} is unreadable: {exc}') from exc
     if not isinstance(meta, dict):
