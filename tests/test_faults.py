@@ -134,62 +134,52 @@ SCANNER_FAULTS = {
 }
 
 
-#: one build, one fault per layer; the heaviest (oversized lines) last
-SCANNER_FAULT_ORDER = ('blackout', 'nan_heights', 'inf_points', 'empty', 'unsorted',
-                       'duplicate', 'reorder', 'oversized')
-
-
-def test_scanner_fault_mid_layer(tmp_path):
-    """In every layer the scanner misbehaves in its own way for 1 s, 3 s into the layer,
-    then recovers (one build, a fault per layer: `fault` as a list)."""
-    assert sorted(SCANNER_FAULT_ORDER) == sorted(SCANNER_FAULTS)
-    pdir = params_dir(tmp_path, 'waam_scanner', 'line_scanner',
-                      fault=','.join(SCANNER_FAULT_ORDER), fault_layer=0, fault_start=3.0,
-                      fault_duration=1.0)
-    result, _, _ = run_build(tmp_path, 'rnn', layers=len(SCANNER_FAULT_ORDER), dwell=1.0,
+@pytest.mark.parametrize('fault', sorted(SCANNER_FAULTS))
+def test_scanner_fault_mid_layer(tmp_path, fault):
+    """The scanner misbehaves for 1 s, 3 s into the layer, then recovers."""
+    expected, invalid = SCANNER_FAULTS[fault]
+    pdir = params_dir(tmp_path, 'waam_scanner', 'line_scanner', fault=fault, fault_layer=0,
+                      fault_start=3.0, fault_duration=1.0)
+    result, _, _ = run_build(tmp_path, 'rnn', layers=1, dwell=1.0,
                              extra=['--params-dir', pdir])
     assert result['success'], result['message']
     topics = read_bag(result['bag'])
     check_commands(topics, 'rnn')
+    geoms = [m for _, m in topics['/bead_geometry']]
+    valid = [g for g in geoms if g.valid]
+    # nothing unreadable is reported as a measurement, and the measurements are plausible
+    assert valid and all(np.isfinite([g.layer_height, g.width, g.total_height]).all()
+                         for g in valid)
+    assert all(0.0 < g.layer_height < 0.005 and 0.002 < g.width < 0.012 for g in valid)
+    assert all(not np.isfinite(g.layer_height) for g in geoms if not g.valid)
+    stamps = np.array([g.header.stamp.sec + g.header.stamp.nanosec * 1e-9 for g in geoms])
+    t0 = stamps.min()
+    window = (stamps > t0 + 3.2) & (stamps < t0 + 3.9)
+    after = stamps > t0 + 5.0
+    bad = [not g.valid for g, w in zip(geoms, window) if w]
+    if fault == 'blackout':
+        assert not window.any(), 'geometry while the scanner was dark'
+        assert np.diff(np.sort(stamps)).max() > 0.9
+    elif invalid:
+        assert bad and all(bad)
+    else:
+        assert window.any() and not any(bad)
+    later = [g.valid for g, a in zip(geoms, after) if a]
+    assert later and np.mean(later) > 0.9, 'the measurement recovers after the fault'
     msgs = diagnostics(topics)
-    for layer, fault in enumerate(SCANNER_FAULT_ORDER):
-        expected, invalid = SCANNER_FAULTS[fault]
-        geoms = [m for _, m in topics['/bead_geometry'] if m.layer == layer]
-        valid = [g for g in geoms if g.valid]
-        # nothing unreadable is reported as a measurement, and the measurements are plausible
-        assert valid and all(np.isfinite([g.layer_height, g.width, g.total_height]).all()
-                             for g in valid), fault
-        assert all(0.0 < g.layer_height < 0.005 and 0.002 < g.width < 0.012
-                   for g in valid), fault
-        assert all(not np.isfinite(g.layer_height) for g in geoms if not g.valid), fault
-        stamps = np.array([g.header.stamp.sec + g.header.stamp.nanosec * 1e-9 for g in geoms])
-        t0 = stamps.min()
-        window = (stamps > t0 + 3.2) & (stamps < t0 + 3.9)
-        after = stamps > t0 + 5.0
-        bad = [not g.valid for g, w in zip(geoms, window) if w]
-        if fault == 'blackout':
-            assert not window.any(), 'geometry while the scanner was dark'
-            assert np.diff(np.sort(stamps)).max() > 0.9
-        elif invalid:
-            assert bad and all(bad), fault
-        else:
-            assert window.any() and not any(bad), fault
-        later = [g.valid for g, a in zip(geoms, after) if a]
-        assert later and np.mean(later) > 0.9, 'the measurement recovers after ' + fault
-        if expected:
-            assert any(expected in m for m in msgs), (fault, msgs)
-        steps = [m for _, m in topics['/control_step'] if m.fallback_reason
-                 and m.layer == layer]
-        if fault == 'oversized':
-            # 1 s of lines 100 times too long (128 kB each, 250 per s) is 20 times heavier
-            # at the simulator's 20x real time: on 2 cores a prediction can miss its 50 ms
-            # deadline while the flood lasts. The controller must then fall back safely
-            # (the commands were checked above), and only then.
-            assert all(s.fallback_reason == 'missing_prediction' and 28 <= s.period <= 45
-                       for s in steps), [(s.period, s.fallback_reason) for s in steps]
-        else:
-            assert result['layers'][layer]['fallback_count'] == 0, \
-                (fault, [(s.period, s.fallback_reason) for s in steps])
+    if expected:
+        assert any(expected in m for m in msgs), msgs
+    steps = [m for _, m in topics['/control_step'] if m.fallback_reason]
+    if fault == 'oversized':
+        # 1 s of lines 100 times too long (128 kB each, 250 per s) is 20 times heavier at
+        # the simulator's 20x real time: on 2 cores a prediction can miss its 50 ms
+        # deadline while the flood lasts. The controller must then fall back safely (the
+        # commands were checked above), and only then.
+        assert all(s.fallback_reason == 'missing_prediction' and 28 <= s.period <= 45
+                   for s in steps), [(s.period, s.fallback_reason) for s in steps]
+    else:
+        assert result['layers'][0]['fallback_count'] == 0, \
+            [(s.period, s.fallback_reason) for s in steps]
 
 
 def _uses_applied_feed(topics):

@@ -15,7 +15,7 @@
     reliable: true  # publish reliably (the simulator does, so that no line is lost and builds are reproducible); a sensor stream is best effort otherwise
     test_wall_height: 0.0018  # m, stand-alone only: height of the static test wall
     test_wall_width: 0.0052  # m, stand-alone only: width of the static test wall
-    fault: 'none'  # fault injection (tests): none, blackout, nan_heights, inf_points, empty, unsorted, oversized, duplicate, reorder; a comma-separated list: one per layer from fault_layer on
+    fault: 'none'  # fault injection (tests): none, blackout, nan_heights, inf_points, empty, unsorted, oversized, duplicate, reorder
     fault_layer: 0  # layer of the injected fault
     fault_start: 3.0  # s after the first line of that layer
     fault_duration: 1.0  # s the fault lasts

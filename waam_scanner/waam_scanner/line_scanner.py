@@ -11,7 +11,7 @@ import numpy as np
 from rclpy.node import Node
 from waam_common import qos
 from waam_common.node_main import run_node
-from waam_common.params import declare_all, Param, ParameterError
+from waam_common.params import declare_all, Param
 from waam_interfaces.msg import LineProfile, TorchState
 
 from waam_scanner.conversions import to_float32_array
@@ -42,8 +42,7 @@ PARAMS = [
           0.0, 0.05),
     Param('fault', 'none', 'fault injection (tests): what the scanner does wrong for '
           '`fault_duration` seconds from `fault_start` seconds after the first line of layer '
-          '`fault_layer`; a comma-separated list of them: one per layer from `fault_layer` on '
-          '(allowed: ' + ', '.join(FAULTS) + ')'),
+          '`fault_layer`', choices=FAULTS),
     Param('fault_layer', 0, 'layer of the injected fault', 0, 100000),
     Param('fault_start', 3.0, 's after the first line of the layer', 0.0, 3600.0),
     Param('fault_duration', 1.0, 's the fault lasts', 0.0, 3600.0),
@@ -64,12 +63,7 @@ class LineScanner(Node):
         self._rng = np.random.default_rng(p['seed'])
         self._frame = p['frame_id']
         self._y = to_float32_array(lateral_grid(self.params))
-        kinds = [k.strip() for k in p['fault'].split(',')]
-        if not all(k in FAULTS for k in kinds):
-            raise ParameterError("parameter 'fault': value %r is not allowed; allowed: one of "
-                                 "%s, or a comma-separated list of them (one per layer)"
-                                 % (p['fault'], ', '.join(repr(f) for f in FAULTS)))
-        self._fault = (kinds, p['fault_layer'], p['fault_start'], p['fault_duration'])
+        self._fault = (p['fault'], p['fault_layer'], p['fault_start'], p['fault_duration'])
         self._layer_t0 = {}         # layer -> stamp of its first line, s
         self._held = None           # 'reorder': the line held back
         self.faulty_lines = 0
@@ -136,12 +130,12 @@ class LineScanner(Node):
         self._pub.publish(m)
 
     def _active_fault(self, stamp, layer: int) -> str:
-        kinds, f_layer, start, duration = self._fault
+        kind, f_layer, start, duration = self._fault
         t = stamp.sec + stamp.nanosec * 1e-9
         t0 = self._layer_t0.setdefault(layer, t)
-        if not 0 <= layer - f_layer < len(kinds) or not (start <= t - t0 < start + duration):
+        if kind == 'none' or layer != f_layer or not (start <= t - t0 < start + duration):
             return 'none'
-        return kinds[layer - f_layer]
+        return kind
 
     def _on_torch(self, msg: TorchState) -> None:
         self._torch = msg
