@@ -215,3 +215,75 @@ def test_sigint_right_after_a_burst_keeps_every_message(tmp_path):
         rclpy.try_shutdown(context=ctx)
     got = [m.period for m in _read(bag)['/process_command']]
     assert got == list(range(n)), (len(got), n)
+
+
+def _publish_until(pub, done, sent, timeout=30.0, rate=100.0):
+    """Publish numbered commands until done() (checked between them); appends to sent."""
+    end = time.monotonic() + timeout
+    while not done() and time.monotonic() < end:
+        i = len(sent)
+        m = ProcessCommand(torch_speed=0.001, wire_feed_rate=0.05, layer=0, period=i,
+                           arc_on=True, direction=1)
+        pub.publish(m)
+        sent.append(m)
+        time.sleep(1.0 / rate)
+    return done()
+
+
+def test_recorder_survives_its_folder_removed_and_records_on_when_it_is_back(tmp_path):
+    """The bag's folder removed while recording: the recorder says so and stays up; once
+    the folder is there again it records into a new bag beside the lost one, which reads
+    back; SIGINT still ends it cleanly."""
+    import shutil
+    domain = next_domain_id()
+    run = tmp_path / 'run'
+    run.mkdir()
+    bag = str(run / 'bag')
+    rec = _recorder(bag, domain, str(tmp_path / 'rec.log'))
+    ctx, node, pub, _ = _source(domain, qos.CONTROL)
+    sent = []
+    assert _publish_until(pub, lambda: os.path.exists(os.path.join(bag, 'metadata.yaml')),
+                          sent)
+    shutil.rmtree(run)
+    assert _publish_until(pub, lambda: 'write failed' in rec.output(), sent), rec.output()
+    assert rec.proc.poll() is None, rec.output()
+    run.mkdir()
+    assert _publish_until(pub, lambda: 'recording again, into' in rec.output(), sent), \
+        rec.output()
+    first_new = len(sent)
+    _publish_until(pub, lambda: len(sent) > first_new + 50, sent)
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    assert rec.interrupt(15.0) == 0, rec.output()
+    got = _read(bag + '_2')['/process_command']
+    periods = [m.period for m in got]
+    assert periods == sorted(periods) and periods[-1] == sent[-1].period
+    assert len(got) >= 50
+
+
+def test_recorder_on_a_full_disk_keeps_what_it_wrote_readable(tmp_path):
+    """A file size limit (the disk full, as sqlite sees it): the write error is reported,
+    the recorder stays up, and the bag holds the messages before it, intact and in order."""
+    import resource
+    domain = next_domain_id()
+    bag = str(tmp_path / 'bag')
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (96 * 1024, 96 * 1024))
+    args = ['-p', 'use_sim_time:=false', '-p', 'bag_path:=%s' % bag,
+            '-p', 'discovery_period:=0.1', '-p', 'checkpoint_period:=0.2']
+    rec = Proc(_command('waam_controller', 'bag_recorder', args), domain,
+               str(tmp_path / 'rec.log'), preexec_fn=limit)
+    assert rec.wait_for('ready', 60.0), rec.output()
+    ctx, node, pub, _ = _source(domain, qos.CONTROL)
+    sent = []
+    assert _publish_until(pub, lambda: 'write failed' in rec.output(), sent, timeout=60.0), \
+        rec.output()
+    assert rec.proc.poll() is None, rec.output()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    assert rec.interrupt(15.0) == 0, rec.output()
+    got = _read(bag)['/process_command']
+    assert len(got) > 100
+    periods = [m.period for m in got]
+    assert periods == sorted(periods) and set(periods) <= {m.period for m in sent}

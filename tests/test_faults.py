@@ -408,3 +408,24 @@ def test_sequencer_stopped_mid_layer_turns_the_arc_off_and_aborts_the_goal(graph
     assert not r.result.success and 'shutdown' in r.result.message, r.result.message
     assert g.spin_until(lambda: arcs and not arcs[-1].arc_on, 15.0), 'the arc stayed on'
     assert proc.wait(15.0) == 0, g.graph.read_log('build_sequencer')[-3000:]
+
+
+def test_a_second_publisher_on_process_command_stops_the_build_with_the_reason(graph_run):
+    """An intruder starts publishing process_command mid-layer (it never even has to send
+    a command): within one period the cell turns the arc off naming the publishers, and
+    the sequencer aborts the goal with that reason."""
+    from waam_common import qos
+    from waam_interfaces.msg import ProcessCommand
+    g = graph_run
+    result, arcs = g.print_layer0('intruder')
+    intruder = g.node.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
+    t0 = time.monotonic()
+    assert g.spin_until(lambda: arcs and not arcs[-1].arc_on, 30.0), 'the arc stayed on'
+    assert 'more than one publisher on process_command' in arcs[-1].reason, arcs[-1].reason
+    assert 'fault_client' in arcs[-1].reason
+    assert g.spin_until(result.done, 60.0), 'the goal got no result'
+    r = result.result()
+    assert r.status == 6, r.status          # GoalStatus.STATUS_ABORTED
+    assert 'more than one publisher' in r.result.message, r.result.message
+    g.node.destroy_publisher(intruder)
+    print('arc off %.2f s after the intruder appeared' % (time.monotonic() - t0))

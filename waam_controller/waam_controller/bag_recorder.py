@@ -113,6 +113,9 @@ class BagRecorder(Node):
         self._kinds = {}            # topic -> (type name, latched)
         self._latched = {}          # topic -> (type, last message) to repeat in a new bag
         self._build = None
+        self._failed = None         # path of a bag that could not be written
+        self.write_errors = 0
+        self.lost_after_error = 0
         self.skipped = set()
         self._status = None
         self._last_write = time.monotonic()
@@ -137,8 +140,11 @@ class BagRecorder(Node):
                                  % (path, err))
         self.bags.append(path)
         now = self.get_clock().now().nanoseconds
-        for topic, (type_name, data) in self._latched.items():
-            self.writer.write(topic, type_name, now, data)
+        try:
+            for topic, (type_name, data) in self._latched.items():
+                self.writer.write(topic, type_name, now, data)
+        except Exception as err:   # noqa: BLE001 - the disk, again
+            self._write_failed(err)
 
     def _on_plan(self, msg: LayerPlan) -> None:
         if not msg.active or not msg.build_id or msg.build_id == self._build:
@@ -210,6 +216,7 @@ class BagRecorder(Node):
 
     def _discover(self) -> None:
         self._close_previous(due_only=True)
+        self._resume()
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in self.skipped or not self._wanted(topic):
                 continue
@@ -282,18 +289,73 @@ class BagRecorder(Node):
             writer, cut, _ = self._previous
             stamp = header_stamp_ns(data)
             if stamp is not None and 0 < stamp < cut:
-                writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
-                self.late_to_previous += 1
+                try:
+                    writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
+                    self.late_to_previous += 1
+                except Exception as err:   # noqa: BLE001 - the previous bag is done
+                    self.get_logger().error('bag %s: late message not written (%s)'
+                                            % (writer.path, err))
+                    self._close_previous()
                 return
         if self.writer is not None:
-            self.writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
+            try:
+                self.writer.write(topic, type_name, self.get_clock().now().nanoseconds, data)
+            except Exception as err:   # noqa: BLE001 - a full disk, a folder removed, ...
+                self._write_failed(err)
+        elif self._failed is not None:
+            self.lost_after_error += 1
+
+    def _write_failed(self, err: Exception) -> None:
+        """The bag cannot be written (disk full, folder removed, I/O error): say so on
+        recorder_status, close it with what it holds (as far as the disk lets), and record
+        on into a new bag beside it once its folder can be written again (`_discover`)."""
+        writer, self.writer = self.writer, None
+        self._failed = writer.path
+        self.write_errors += 1
+        try:
+            writer.close()
+            kept = 'closed with the %d messages written before' % writer.count
+        except Exception as close_err:   # noqa: BLE001
+            kept = 'could not be closed (%s): what was committed stays readable' % close_err
+        message = 'bag %s: write failed (%s: %s); %s; recording stops until its folder can ' \
+                  'be written again' % (writer.path, type(err).__name__, err, kept)
+        self.get_logger().error(message)
+        self._status = None
+        st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name='bag_recorder',
+                              hardware_id=writer.path, message=message)
+        self._status_pub.publish(st)
+
+    def _resume(self) -> None:
+        """After a write error: a new bag next to the failed one, once its folder exists
+        and can be written (checked by creating the bag)."""
+        if self._failed is None:
+            return
+        parent = os.path.dirname(os.path.abspath(self._failed)) or '.'
+        if not (os.path.isdir(parent) and os.access(parent, os.W_OK)):
+            return
+        n = 2
+        while os.path.exists('%s_%d' % (self._failed, n)):
+            n += 1
+        path = '%s_%d' % (self._failed, n)
+        try:
+            self._open(path)
+        except ParameterError:
+            return
+        self.get_logger().warn('recording again, into %s (%d messages lost while the bag '
+                               'could not be written)' % (path, self.lost_after_error))
+        self._failed = None
+        self._status = None
 
     def _close_previous(self, due_only: bool = False) -> None:
         if self._previous is None or (due_only and time.monotonic() < self._previous[2]):
             return
         writer = self._previous[0]
         self._previous = None
-        writer.close()
+        try:
+            writer.close()
+        except Exception as err:   # noqa: BLE001
+            self.get_logger().error('bag %s: could not be closed (%s)' % (writer.path, err))
+            return
         self.get_logger().info('bag closed: %d messages in %s (%d came after the next '
                                "build's plan)" % (writer.count, writer.path,
                                                   self.late_to_previous))
@@ -302,10 +364,14 @@ class BagRecorder(Node):
     def _close(self) -> None:
         self._close_previous()
         if self.writer is not None:
-            self.writer.close()
+            writer, self.writer = self.writer, None
+            try:
+                writer.close()
+            except Exception as err:   # noqa: BLE001
+                self.get_logger().error('bag %s: could not be closed (%s)' % (writer.path, err))
+                return
             self.get_logger().info('bag closed: %d messages in %s'
-                                   % (self.writer.count, self.writer.path))
-            self.writer = None
+                                   % (writer.count, writer.path))
 
     def destroy_node(self):
         try:

@@ -11,11 +11,11 @@ from waam_interfaces.msg import LayerRecord, LayerStats, ModelInfo  # noqa: E402
 from waam_interfaces.srv import FineTune  # noqa: E402
 from waam_model.model_adapter import ModelAdapter  # noqa: E402
 
-N = 60
+N = 140  # 0.1 s periods at 7.5 mm/s: 105 mm
 
 
 def _record(layer=0, **arrays):
-    s = np.linspace(0.001, 0.11, N)
+    s = 0.00075 * np.arange(1, N + 1)
     base = dict(s=s, torch_speed=np.full(N, 0.0075), wire_feed_rate=np.full(N, 0.0635),
                 layer_height=np.full(N, 0.0018), width=np.full(N, 0.0052),
                 total_height=np.full(N, 0.0018), predicted_layer_height=np.full(N, 0.0018),
@@ -49,21 +49,27 @@ def _ask(ros, client, layer=0, **kw):
 @pytest.mark.parametrize('arrays, word', [
     ({'width': np.full(N - 3, 0.005)}, 'differ'),
     ({'torch_speed': np.full(N, -0.0075)}, 'v_T'),
+    ({'wire_feed_rate': np.full(N, 1e-300)}, 'v_W'),
     ({'layer_height': np.full(N, -1.0)}, 'dh'),
     ({'layer_height': np.full(N, 1e300)}, 'dh'),
     ({'width': np.full(N, math.inf)}, 'w'),
+    ({'s': np.linspace(0.0, 0.11, 50001)}, 'more than'),
 ])
-def test_hostile_record_is_refused_and_nothing_is_announced(rig, arrays, word):
+def test_hostile_record_is_refused_on_arrival_and_poisons_nothing(rig, arrays, word):
     ros, node, pub, client, updates, vdir = rig
-    pub.publish(_record(**arrays))
+    pub.publish(_record())                       # layer 0, good
     assert ros.spin_until(lambda: 0 in node.records, 5.0)
-    res = _ask(ros, client)
-    assert not res.accepted and word in res.message and res.version == res.previous_version
+    pub.publish(_record(layer=1, **arrays))      # layer 1, hostile
+    assert ros.spin_until(lambda: node.refused_records == 1, 5.0)
+    assert 1 not in node.records
+    res = _ask(ros, client, layer=1)
+    assert not res.accepted and 'no layer record for layer 1' in res.message
+    assert res.version == res.previous_version
     ros.spin_for(0.2)
     assert not updates and not (vdir.exists() and any(vdir.iterdir()))
-    pub.publish(_record())            # the node is alive and answers a good record
-    assert ros.spin_until(lambda: 0 in node.records and len(node.records[0].width) == N, 5.0)
-    assert _ask(ros, client).message
+    # the good record is still usable: the fine-tuning runs (accepted or not on its merits)
+    res = _ask(ros, client, layer=0, epochs=2)
+    assert 'impossible' not in res.message and res.message
 
 
 def test_non_finite_regularisation_is_refused(rig):

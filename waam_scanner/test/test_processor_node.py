@@ -134,6 +134,29 @@ def test_a_burst_of_lines_is_worked_off_in_order_with_none_lost(ros):
         pub.publish(m)
     assert ros.spin_until(lambda: len(got) >= 4, 10.0)
     assert [g.n_profiles for g in got] == [25, 25, 25, 25]
-    assert node.dropped == {'duplicated': 0, 'out_of_order': 0} and node.gaps == 0
+    assert node.dropped == {'duplicated': 0, 'out_of_order': 0, 'future': 0}
+    assert node.gaps == 0
     assert len(rounds) < 100          # bursts were taken in one round each
     assert take_queued(node._sub) is None   # nothing left behind
+
+
+def test_a_line_stamped_far_ahead_of_the_clock_is_dropped_and_the_layer_goes_on(ros):
+    """One line stamped 1000 s ahead must not become the reference that every later line
+    of the layer is older than."""
+    node = ros.make(ProfileProcessor, {'use_sim_time': False, 'flush_delay': 0.05,
+                                       'reliable_input': True})
+    fake = ros.fake()
+    got = []
+    fake.create_subscription(BeadGeometry, 'bead_geometry', got.append, qos.CONTROL)
+    pub = fake.create_publisher(LineProfile, 'line_profile', qos.RELIABLE_SENSOR)
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    rng = np.random.default_rng(5)
+    lines = [_line(i * 0.004, 0, 0.001 * i, 0.0020, 0.0050, 0.0, rng) for i in range(50)]
+    lines.insert(10, _line(1000.0, 0, 0.010, 0.0020, 0.0050, 0.0, rng))
+    for m in lines:
+        pub.publish(m)
+    assert ros.spin_until(lambda: len(got) >= 2, 10.0)
+    assert node.dropped['future'] == 1 and node.dropped['out_of_order'] == 0
+    # every other line was taken (a rendered line may come out unreadable: counted invalid)
+    assert sum(g.n_profiles for g in got[:2]) + node.invalid_lines == 50
+    assert all(g.valid for g in got[:2])

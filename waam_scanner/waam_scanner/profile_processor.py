@@ -49,6 +49,10 @@ PARAMS = [
 
 
 OVERSIZED = Geometry.invalid('oversized')
+#: s, how far ahead of the node's clock a line's stamp may be (the simulator stamps lines
+#: within the period its clock has not closed yet, a scanner's clock may run ahead a little,
+#: a bag replayed with --clock runs a little behind its lines)
+FUTURE_TOLERANCE_S = 5.0
 
 
 class ProfileProcessor(Node):
@@ -70,7 +74,7 @@ class ProfileProcessor(Node):
         self._last_window_seen = None
         self.invalid_lines = 0
         self.gap_warning = p['gap_warning']
-        self.dropped = {'duplicated': 0, 'out_of_order': 0}
+        self.dropped = {'duplicated': 0, 'out_of_order': 0, 'future': 0}
         self.gaps = 0
         self._last_ns = None         # stamp of the newest line of this layer
         self._warned = set()         # kinds reported in this layer
@@ -114,8 +118,16 @@ class ProfileProcessor(Node):
         self._s.append(msg.s)
 
     def _check_stamp(self, msg: LineProfile) -> bool:
-        """False for a line to drop (duplicated or older stamp); reports gaps."""
+        """False for a line to drop (duplicated, older stamp, or stamped more than
+        FUTURE_TOLERANCE_S ahead of the node's clock: kept, it would become the reference
+        every later line of the layer is older than); reports gaps."""
         t_ns = to_ns(msg.header.stamp)
+        now = self.get_clock().now().nanoseconds
+        if now > 0 and t_ns > now + int(FUTURE_TOLERANCE_S * 1e9):
+            self.dropped['future'] += 1
+            self._warn('future', msg, 'dropped a laser line stamped %.3f s ahead of the clock '
+                       '(stamp %.4f s)' % ((t_ns - now) * 1e-9, t_ns * 1e-9))
+            return False
         if msg.layer != self.layer:
             self._last_ns, self._warned = None, set()
         last = self._last_ns
@@ -144,6 +156,7 @@ class ProfileProcessor(Node):
             KeyValue(key='layer', value=str(msg.layer)),
             KeyValue(key='duplicated_lines_total', value=str(self.dropped['duplicated'])),
             KeyValue(key='out_of_order_lines_total', value=str(self.dropped['out_of_order'])),
+            KeyValue(key='future_lines_total', value=str(self.dropped['future'])),
             KeyValue(key='gaps_total', value=str(self.gaps))])
 
     def _flush_if_due(self) -> None:

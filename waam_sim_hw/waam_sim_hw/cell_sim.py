@@ -47,6 +47,7 @@ from waam_interfaces.msg import (ArcState, BeadGeometry, LayerPlan, ProcessComma
 from waam_scanner.line_scanner import LineScanner
 
 from waam_sim_hw.core import protocol
+from waam_sim_hw.core.plans import plan_problem
 from waam_sim_hw.core.watchdog import CommandWatchdog
 from waam_sim_hw.power_source import PowerSource
 from waam_sim_hw.robot_streaming import RobotStreaming
@@ -146,6 +147,8 @@ class CellSim(Node):
         self.layer_in_progress = False  # between arc on and the end of the run-out
         self.paused = False
         self.missed_commands = 0
+        self.refused_plans = 0
+        self.foreign_commanders = 0
         # the hardware nodes it drives run no watchdog of their own: this one counts periods
         self.watchdog = CommandWatchdog(p['command_watchdog'], self.period_ns)
         self._commands = {}
@@ -192,7 +195,40 @@ class CellSim(Node):
             return True
         return self._geometry_ns >= (self.k - 1) * self.period_ns
 
+    def _plan_problem(self, msg: LayerPlan) -> str:
+        """Why a layer plan is not taken (a sentence), or '' (a plan is untrusted: a
+        replayed or hand-made one must neither crash the cell nor take over a build)."""
+        if not msg.active:
+            if self._foreign_build(msg):
+                return 'an end of build %r while build %r runs' % (msg.build_id[:64],
+                                                                   self.build_id)
+            return ''
+        why = plan_problem(msg.active, msg.start_time, msg.path_length, msg.direction)
+        if why:
+            return why
+        if self._foreign_build(msg):
+            return ('a plan of build %r while build %r runs (a replay or a second '
+                    'sequencer?)' % (msg.build_id[:64], self.build_id))
+        return ''
+
+    def _foreign_build(self, msg: LayerPlan) -> bool:
+        """A plan of another build while this one runs: during a layer always, between
+        layers while the running build's sequencer is still there (more than one node
+        publishes plans). A sequencer restarted after a crash is the only publisher left,
+        and its new build is taken."""
+        if not self._build_active or msg.build_id == self.build_id:
+            return False
+        if self.layer_in_progress or self.power.arc_on:
+            return True
+        return self.count_publishers('layer_plan') > 1
+
     def _on_plan(self, msg: LayerPlan) -> None:
+        why = self._plan_problem(msg)
+        if why:
+            self.refused_plans += 1
+            self.get_logger().warn('layer plan refused: %s' % why)
+            self._report(DiagnosticStatus.WARN, 'layer plan refused: %s' % why)
+            return
         self._build_active = bool(msg.active)
         if msg.active and (msg.build_id != self.build_id):
             self.build_id = msg.build_id
@@ -249,6 +285,8 @@ class CellSim(Node):
                 self._hold_ns = None
             if not self._boundary_done:
                 self._begin_period()
+                if self.power.arc_on:
+                    self._check_commanders()
             if self.layer_in_progress and not self._processing_done():
                 if time.monotonic() - self._wait_since < self.timeout:
                     self._refresh_clock()
@@ -309,11 +347,26 @@ class CellSim(Node):
         """One more period with the arc on and no command: the watchdog may trip."""
         why = self.watchdog.missed_period()
         if why and self.power.arc_on:
-            self.power.arc_off(why)
-            self.plant.end_layer()
-            self.robot.robot.set_speed(0.0)
-            self.feeder.on_command(ProcessCommand(arc_on=False, layer=self.robot.layer))
-            self._report(DiagnosticStatus.ERROR, why + ': arc off, torch stopped')
+            self._stop_arc(why)
+
+    def _stop_arc(self, why: str) -> None:
+        self.power.arc_off(why)
+        self.plant.end_layer()
+        self.robot.robot.set_speed(0.0)
+        self.feeder.on_command(ProcessCommand(arc_on=False, layer=self.robot.layer))
+        self._report(DiagnosticStatus.ERROR, why + ': arc off, torch stopped')
+
+    def _check_commanders(self) -> None:
+        """One commander: with the arc on, a second node publishing on process_command
+        (a stray controller, a replay, an intruder) stops the layer with the reason; the
+        sequencer aborts the build with it."""
+        if self.count_publishers('process_command') <= 1:
+            return
+        self.foreign_commanders += 1
+        topic = self.resolve_topic_name('process_command')
+        names = sorted('%s/%s' % (i.node_namespace.rstrip('/'), i.node_name)
+                       for i in self.get_publishers_info_by_topic(topic))
+        self._stop_arc('more than one publisher on process_command (%s)' % ', '.join(names))
 
     def _apply(self, cmd: ProcessCommand) -> None:
         self._last_command = cmd

@@ -22,6 +22,7 @@ from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param
 from waam_interfaces.msg import LayerPlan, ProcessCommand, TorchState
 
+from waam_sim_hw.core.plans import plan_problem
 from waam_sim_hw.core.robot import RobotParams, SimRobot
 from waam_sim_hw.core.watchdog import CommandWatchdog
 
@@ -65,6 +66,8 @@ class RobotStreaming(Node):
         self.layer = 0
         self.layer_active = False
         self.rejected_commands = 0
+        self.refused_plans = 0
+        self._build_id = None
         self._state_pub = self.create_publisher(TorchState, 'torch_state', qos.STATE)
         self._joint_pub = self.create_publisher(JointState, 'joint_states', qos.SENSOR)
         self._joint_msg = JointState(name=list(JOINT_NAMES))
@@ -86,6 +89,17 @@ class RobotStreaming(Node):
 
     def on_plan(self, msg: LayerPlan) -> None:
         """Position the torch at the start of the planned layer (arc off)."""
+        if not self._driven:    # cell_sim checks the plans it passes on
+            why = plan_problem(msg.active, msg.start_time, msg.path_length, msg.direction)
+            if not why and self.layer_active and msg.build_id != self._build_id and (
+                    self.robot.speed > 0.0 or self.count_publishers('layer_plan') > 1):
+                why = 'a plan of build %r while build %r runs' % (msg.build_id[:64],
+                                                                  self._build_id)
+            if why:
+                self.refused_plans += 1
+                self.get_logger().warn('layer plan refused: %s' % why)
+                return
+            self._build_id = msg.build_id
         if not msg.active:
             self.layer_active = False
             self.robot.set_speed(0.0)

@@ -1,0 +1,39 @@
+# Copyright 2025 The WAAM closed-loop control authors.
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""What the cell takes from a layer plan, checked (a plan is untrusted: a replayed, stale
+or hand-made one must neither crash the cell nor move the torch somewhere unplanned).
+
+SI units. Nothing here imports ROS.
+"""
+import math
+
+__all__ = ['MAX_PATH_M', 'MAX_START_TIME_S', 'plan_problem']
+
+MAX_START_TIME_S = 1.0e9   # s, latest layer start a plan may name (about 31 years)
+MAX_PATH_M = 10.0          # m, longest layer path a plan may give
+
+
+def plan_problem(active: bool, start_time: float, path_length: float, direction: int) -> str:
+    """Why the cell cannot take a plan with these fields (a sentence), or ''. An inactive
+    plan (the end of a build) is always readable."""
+    if not active:
+        return ''
+    if not (math.isfinite(start_time) and 0.0 <= start_time <= MAX_START_TIME_S):
+        return 'start_time %r s is outside [0, %g] s' % (start_time, MAX_START_TIME_S)
+    if not (math.isfinite(path_length) and 0.0 <= path_length <= MAX_PATH_M):
+        return 'path_length %r m is outside [0, %g] m' % (path_length, MAX_PATH_M)
+    if direction not in (1, -1):
+        return 'direction %r is not +1 or -1' % (direction,)
+    return ''
