@@ -16,6 +16,6 @@
     layer_timeout: 600.0  # s (wall), longest a layer may take before abort
     last_geometry_wait: 2.0  # s (wall), longest wait after a layer for the bead geometry of its last period before the layer is recorded without it
     service_timeout: 60.0  # s (wall), longest wait for a service answer
-    finetune_layers: 1  # layers the fine-tuning uses
+    finetune_layers: 2  # layers the fine-tuning uses
     state_file: ''  # JSON file where the build state is kept after every layer; a restarted sequencer given the same build_id resumes from it ("": off)
     control_rate: 10.0  # Hz, control periods per second (layer starts on a period boundary)

@@ -34,6 +34,7 @@ from waam_interfaces.msg import (ArcState, BeadGeometry, ControlStep, LayerPlan,
                                  LayerStats, ModelInfo, TorchState, WireFeedState)
 from waam_interfaces.srv import FineTune
 
+from waam_controller.core.measurements import geometry_problem
 from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
 from waam_controller.core.strategies import MODEL_STRATEGIES, PLAN_STRATEGIES
 from waam_controller.core.targets import LayerPlanner, PreviousLayer
@@ -70,7 +71,7 @@ PARAMS = [
     Param('last_geometry_wait', 2.0, 's (wall), longest wait after a layer for the bead '
           'geometry of its last period before the layer is recorded without it', 0.0, 600.0),
     Param('service_timeout', 60.0, 's (wall), longest wait for a service answer', 0.1, 3600.0),
-    Param('finetune_layers', 1, 'layers the fine-tuning uses', 1, 100),
+    Param('finetune_layers', 2, 'layers the fine-tuning uses', 1, 100),
     Param('state_file', '', 'JSON file where the build state is kept after every layer; a '
           'restarted sequencer given the same build_id resumes from it ("": off)'),
     Param('control_rate', 10.0, 'Hz, control periods per second (layer starts on a '
@@ -140,6 +141,8 @@ class BuildSequencer(Node):
         self.active_model = None
         self._geometry, self._steps, self._applied, self._temps = [], {}, {}, []
         self._geometry_ns = -1              # newest bead geometry stamp of the layer, ns
+        self._plan_length = 0.0             # m, path length of the layer being recorded
+        self.refused_geometry = 0
         self._recording = False
         self._plan_pub = self.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
         self._record_pub = self.create_publisher(LayerRecord, 'layer_record', qos.RECORD)
@@ -206,6 +209,16 @@ class BuildSequencer(Node):
 
     def _on_geometry(self, msg):
         if self._recording and msg.layer == self._layer:
+            why = geometry_problem(msg.valid, msg.layer_height, msg.width, msg.total_height,
+                                   msg.s, to_ns(msg.header.stamp), self._geometry_ns,
+                                   self._plan_length)
+            if why:
+                self.refused_geometry += 1
+                if self.refused_geometry in (1, 10, 100, 1000) or \
+                        self.refused_geometry % 10000 == 0:
+                    self.get_logger().warn('bead_geometry refused (%d so far): %s'
+                                           % (self.refused_geometry, why))
+                return
             with self._lock:
                 self._geometry.append(msg)
                 self._geometry_ns = max(self._geometry_ns, to_ns(msg.header.stamp))
@@ -389,6 +402,7 @@ class BuildSequencer(Node):
             plan.active = True
             with self._lock:
                 self._layer = i
+                self._plan_length = length
                 self._geometry, self._steps, self._applied, self._temps = [], {}, {}, []
                 self._geometry_ns = -1
             self._end_stamp = None

@@ -2,7 +2,7 @@
 
 Keeps the layer records of the current build, and on `fine_tune` fine-tunes the active model
 on the last N layers with L = ||yhat - y||^2 + lambda ||theta - theta_i||^2, theta being the
-output offset by default (`scope`) or every weight. An update that predicts a held-out part of
+output offset by default (`scope`), the output layer or every weight. An update that predicts a held-out part of
 the layer worse than the model it replaces is rejected (the old version stays active, the
 reason is logged and returned), and so is one whose input sensitivities (the Jacobian the
 controller acts on) change sign or leave a factor `max_sensitivity_ratio` of the initial,
@@ -31,13 +31,18 @@ from waam_model.core.io import load_model, ModelFileError, save_model
 from waam_model.defaults import DEFAULT_RNN, resolve
 from waam_model.rnn_prediction import model_info
 
+#: periods a layer record may hold: a 10 m path at 2 mm/s (the plan's and the box's limits)
+MAX_RECORD_SAMPLES = 50000
+#: layer records kept for the context and the fine-tuning (the oldest go first)
+MAX_RECORDS = 64
+
 PARAMS = [
     Param('model_path', '', 'initial model file; "": the shipped size-16 RNN'),
     Param('version_dir', 'runs/models', 'folder where every fine-tuned version is kept'),
-    Param('n_layers', 1, 'how many most recent layers to fine-tune on', 1, 100),
+    Param('n_layers', 2, 'how many most recent layers to fine-tune on', 1, 100),
     Param('scope', 'offset', 'what fine-tuning changes: "offset" (the output offset d of '
-          'y = C x + d) or "all" (every weight)', choices=SCOPES),
-    Param('regularisation', 0.01, 'lambda of ||theta - theta_i||^2', 0.0, 1e6),
+          'y = C x + d), "output" (C and d) or "all" (every weight)', choices=SCOPES),
+    Param('regularisation', 2.0, 'lambda of ||theta - theta_i||^2', 0.0, 1e6),
     Param('epochs', 150, 'Adam steps per fine-tuning', 1, 100000),
     Param('learning_rate', 0.003, 'Adam learning rate', 1e-6, 1.0),
     Param('holdout_fraction', 0.25, 'fraction at the end of each layer held out for the '
@@ -72,14 +77,40 @@ class ModelAdapter(Node):
         except ModelFileError as err:
             self.get_logger().error('no model to fine-tune, fine_tune will refuse: %s' % err)
         self.records = {}
+        self.refused_records = 0
         self._pub = self.create_publisher(ModelInfo, 'model_update', qos.LATCHED)
         self.create_subscription(LayerRecord, 'layer_record', self._on_record, qos.RECORD)
         self.create_service(FineTune, 'fine_tune', self._on_fine_tune)
 
     def _on_record(self, msg: LayerRecord) -> None:
+        """Keep a layer record, checked as it arrives: one that cannot be used (arrays of
+        different lengths, more than MAX_RECORD_SAMPLES periods, values outside the data
+        format's physical ranges) is refused here and never reaches a fine-tuning."""
+        why = self._record_problem(msg)
+        if why:
+            self.refused_records += 1
+            self.get_logger().warn('layer record of layer %d refused: %s'
+                                   % (msg.stats.layer, why))
+            return
         if msg.stats.layer == 0:
             self.records.clear()
+        if msg.stats.layer not in self.records and len(self.records) >= MAX_RECORDS:
+            del self.records[min(self.records)]
         self.records[msg.stats.layer] = msg
+
+    @staticmethod
+    def _record_problem(msg: LayerRecord) -> str:
+        n = len(msg.s)
+        if n > MAX_RECORD_SAMPLES:
+            return '%d periods, more than %d' % (n, MAX_RECORD_SAMPLES)
+        if len(msg.temperature) > MAX_RECORD_SAMPLES:
+            return '%d temperature samples, more than %d' % (len(msg.temperature),
+                                                               MAX_RECORD_SAMPLES)
+        try:
+            why = check_physical(record_to_sequence(msg))
+        except (ValueError, TypeError, IndexError) as err:
+            return str(err)
+        return why or ''
 
     def _on_fine_tune(self, request, response):
         version = int(self.meta.get('version', 1))

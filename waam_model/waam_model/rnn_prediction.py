@@ -63,7 +63,7 @@ PARAMS = [
     Param('command_wait', 0.0, 's (wall), how long a boundary waits for the command of '
           'period k-1 (another topic, it can come second) before the state advances with the '
           'previous torch speed; within the controller\'s prediction_timeout', 0.0, 1.0),
-    Param('prediction_horizon', [0, 0], 'periods, [N_dh, N_w]: each output predicted N '
+    Param('prediction_horizon', [1, 1], 'periods, [N_dh, N_w]: each output predicted N '
           'periods ahead with the input held ([1, 1]: one step, the paper; 0: from the '
           'model\'s step response)', 0, MAX_HORIZON),
     Param('layer_start_input', 'model', 'input a layer starts from: the model inverted for '

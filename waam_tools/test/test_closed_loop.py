@@ -256,3 +256,48 @@ def test_height_only_model_of_lab_walls_moves_only_the_torch_within_limits():
     assert np.all(u >= np.array(cfg.u_min) - 1e-12) and np.all(u <= np.array(cfg.u_max) + 1e-12)
     for tr in res.layers:
         assert np.all(np.abs(np.diff(tr.u, axis=0)) <= np.array(cfg.du_max) + 1e-12)
+
+
+def test_end_programs_are_applied_within_the_limits_and_learned_between_layers(models):
+    """A fixed start program speeds the first millimetres within the box and the rate
+    limit; a crater fill holds the arc at the path end (build time), raising the stop end;
+    'learned' moves each end's parameters within their ranges and per-layer limits."""
+    from waam_controller.core.ends import EndProgramConfig
+    model, loglog = models
+    off = simulate_build('rnn', model=model, loglog=loglog, n_layers=3)
+    fixed = simulate_build('rnn', model=model, loglog=loglog, n_layers=3,
+                           ends=EndProgramConfig(mode='fixed', start_factor=1.5,
+                                                 crater_fill_time=1.0))
+    u_min, u_max, du = (np.asarray(x) for x in (CFG.u_min, CFG.u_max, CFG.du_max))
+    for a, b in zip(off.layers, fixed.layers):
+        assert np.all(b.u >= u_min - 1e-12) and np.all(b.u <= u_max + 1e-12)
+        assert np.all(np.abs(np.diff(b.u, axis=0)) <= du + 1e-12)
+    # the first layer starts on the same substrate: its first command, 1.5 times as fast
+    assert fixed.layers[0].u[0, 0] == pytest.approx(1.5 * off.layers[0].u[0, 0])
+    # constant inputs: the layers take as long; three crater fills of 1 s add 3 s
+    base = simulate_build('baseline', n_layers=3)
+    filled = simulate_build('baseline', n_layers=3,
+                            ends=EndProgramConfig(mode='fixed', crater_fill_time=1.0))
+    assert filled.build_time == pytest.approx(base.build_time + 3.0, abs=1e-6)
+    # layer 0 stops at s = L: the crater fill raises that end
+    s = off.s_grid
+    end = s >= s[-1] - 0.005
+    assert fixed.heights[0][end].mean() > off.heights[0][end].mean() + 2e-4
+    assert [e['crater_fill_time'] for e in fixed.ends] == [1.0, 1.0, 1.0]
+    learned = simulate_build('baseline', n_layers=6,
+                             ends=EndProgramConfig(mode='learned', gain=1.0))
+    cfg = EndProgramConfig()
+    for prev, e in zip(learned.ends, learned.ends[1:]):
+        assert 0.0 <= e['crater_fill_time'] <= cfg.crater_fill_time_max
+        assert cfg.start_factor_range[0] <= e['start_factor'] <= cfg.start_factor_range[1]
+    moved = [e['update']['end%d' % j] for e in learned.ends for j in (0, 1)
+             if 'update' in e and 'end%d' % j in e['update']]
+    assert any(m.get('start_factor', 1.0) != 1.0 for m in moved)
+    assert any(m.get('crater_fill_time_s', 0.0) > 0.0 for m in moved)
+
+
+def test_interpass_waits_for_the_start_point_to_cool(models):
+    res = simulate_build('baseline', n_layers=4, interpass=(300.0, 10.0, 200.0))
+    fixed = simulate_build('baseline', n_layers=4, dwell=45.0)
+    assert res.build_time != pytest.approx(fixed.build_time)
+    assert res.build_time >= fixed.build_time - 3 * 45.0 + 3 * 10.0 - 1e-6

@@ -89,6 +89,42 @@ ADAPTER_PARAMS = {'model_adapter.n_layers': 'n_layers', 'model_adapter.scope': '
                   'model_adapter.seed': 'seed'}
 
 
+#: the wait between layers by the interpass temperature (degC, 0: the fixed dwell) and its
+#: [min, max] dwell in s; simulate_build's ``interpass``.
+INTERPASS_PARAMS = {'interpass_temperature': 'interpass', 'interpass_dwell': 'interpass'}
+
+
+def baseline_key(point: dict) -> str:
+    """What of a sweep point the baseline depends on (the end programs and the interpass
+    wait; not the controller's, the prediction's or the adapter's parameters)."""
+    from waam_controller.core.ends import END_PARAMS
+    return json.dumps({k: v for k, v in point.items()
+                       if k in END_PARAMS or k in INTERPASS_PARAMS}, sort_keys=True)
+
+
+def end_options(params) -> dict:
+    """simulate_build's ``ends`` (end programs, `waam_controller.core.ends.END_PARAMS`) and
+    ``interpass`` from parameters, checked."""
+    from waam_controller.core.ends import END_PARAMS, EndProgramConfig
+    out = {}
+    if any(k in params for k in END_PARAMS):
+        out['ends'] = EndProgramConfig.from_params(params).validate()
+    t_ip = params.get('interpass_temperature', 0.0)
+    if isinstance(t_ip, bool) or not isinstance(t_ip, (int, float)) or \
+            not (0.0 <= float(t_ip) <= 1500.0):
+        raise ValueError('interpass_temperature %r is invalid; allowed: [0, 1500] degC '
+                         '(0: the fixed dwell)' % (t_ip,))
+    dwell = params.get('interpass_dwell', [0.0, 600.0])
+    if not (isinstance(dwell, (list, tuple)) and len(dwell) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in dwell)
+            and 0.0 <= dwell[0] <= dwell[1] <= 3600.0):
+        raise ValueError('interpass_dwell %r is invalid; allowed: [min, max] s with '
+                         '0 <= min <= max <= 3600' % (dwell,))
+    if t_ip > 0.0:
+        out['interpass'] = (float(t_ip), float(dwell[0]), float(dwell[1]))
+    return out
+
+
 def adapter_options(params) -> dict:
     """simulate_build's finetune_options from model_adapter parameters, checked against the
     ranges the node declares."""
@@ -127,6 +163,17 @@ def prediction_options(params) -> dict:
             raise ValueError('layer_start_regularisation %r is invalid; allowed: [0, 10]'
                              % (rho,))
         out['start_regularisation'] = float(rho)
+    return out
+
+
+def _jsonable(options: dict) -> dict:
+    """simulate_build's keyword arguments as JSON values (dataclasses as dicts)."""
+    import dataclasses
+    out = {}
+    for k, v in options.items():
+        if dataclasses.is_dataclass(v):
+            v = dataclasses.asdict(v)
+        out[k] = list(v) if isinstance(v, tuple) else v
     return out
 
 
@@ -212,9 +259,10 @@ def cmd_offline(args) -> int:
               % (bad, ', '.join(allowed_strategies)), file=sys.stderr)
         return 2
     try:
+        from waam_controller.core.ends import END_PARAMS
         points = sweep_points(args.set, args.sweep,
                               {**NODE_PARAMS, **FEEDBACK_PARAMS, **PREDICTION_PARAMS,
-                               **ADAPTER_PARAMS})
+                               **ADAPTER_PARAMS, **END_PARAMS, **INTERPASS_PARAMS})
         base = read_node_params(
             args.params or config_path('waam_controller:geometry_controller.yaml'))
         pred = read_node_params(args.prediction_params
@@ -229,7 +277,7 @@ def cmd_offline(args) -> int:
             merged.update(point)
             configs.append((point, ControllerConfig.from_node_params(merged).validate(),
                             FeedbackConfig.from_node_params(merged).validate(),
-                            dict(prediction_options(merged),
+                            dict(prediction_options(merged), **end_options(merged),
                                  finetune_options=adapter_options(merged))))
         load_plant(args.plant, args.preset)  # refuse a bad plant before any build
     except (ValueError, OSError, KeyError, TypeError) as err:
@@ -251,8 +299,9 @@ def cmd_offline(args) -> int:
     for point, cfg, fb, popts in configs:
         label = ' '.join('%s=%s' % (k, v) for k, v in point.items()) or 'yaml'
         for strategy in strategies:
-            if strategy == 'baseline' and point and results and any(
-                    r['strategy'] == 'baseline' for r in results):
+            if strategy == 'baseline' and any(
+                    r['strategy'] == 'baseline'
+                    and baseline_key(r['parameters']) == baseline_key(point) for r in results):
                 continue  # the baseline does not depend on the controller parameters
             t0 = time.perf_counter()
             res = simulate_build(strategy, cfg, model=model, loglog=loglog,
@@ -273,8 +322,9 @@ def cmd_offline(args) -> int:
             wall_height = float(sum(st.mean_layer_height for st in res.stats))
             fallbacks = sum(v for k, v in res.reasons.items() if k != 'ok')
             results.append({'parameters': point, 'strategy': strategy,
-                            'prediction': {k: list(v) if isinstance(v, tuple) else v
-                                           for k, v in popts.items()},
+                            'prediction': _jsonable(popts),
+                            'end_steps': list(res.end_steps()),
+                            'build_time_s': res.build_time, 'end_programs': res.ends,
                             'summary': m, 'fallbacks': fallbacks,
                             'wall_height': wall_height,
                             'finetune_accepted': accepted,
@@ -286,12 +336,14 @@ def cmd_offline(args) -> int:
                                 'settling_time_s': loop.settling_time,
                                 'torch_speed_swing': loop.swing,
                                 'crossings': loop.crossings}})
-            rows.append([label if strategy != 'baseline' else '-', strategy,
+            rows.append([label if strategy != 'baseline' or point else '-', strategy,
                          '%.3f' % (MM * m['mean_height_sd']),
                          '%.3f' % (MM * m['mean_width_sd']),
                          '%.3f' % (MM * m['mean_height_sd_ex']),
                          '%.3f' % (MM * m['mean_width_sd_ex']),
                          '%.2f' % (MM * m['mean_width']), '%.1f' % (MM * wall_height),
+                         '%+.2f / %+.2f' % tuple(MM * v for v in res.end_steps()),
+                         '%.0f' % res.build_time,
                          str(fallbacks),
                          '%d/%d' % (accepted, len(res.finetune)) if res.finetune else '-',
                          '-' if helped is None else '%.0f %%' % (100 * helped),
@@ -302,9 +354,11 @@ def cmd_offline(args) -> int:
                 print('  %s %s done in %.1f s' % (label, strategy, wall), file=sys.stderr)
     print('layer-averaged SD over %d layers, seed %d, in process [mm]' % (args.layers, args.seed))
     print(format_table(['parameters', 'strategy', 'height', 'width', 'height EX', 'width EX',
-                        'mean w', 'wall', 'fallbacks', 'fine-tuned', 'update helped',
-                        'loop settle s', 'loop v_T swing', 'wall s'], rows))
+                        'mean w', 'wall', 'ends', 'build s', 'fallbacks', 'fine-tuned',
+                        'update helped', 'loop settle s', 'loop v_T swing', 'wall s'], rows))
     print('mean w: mean bead width over the layers; wall: the layers\' mean dh summed; '
+          'ends: the last layer\'s mean height over the first / last 5 mm minus the middle\'s; '
+          'build s: process time of the build (layers, crater fills, waits); '
           'update helped: share of accepted fine-tunings that predicted the next layer '
           'better than the model they replaced (normalised MSE, both run free on its inputs)')
     if any(r['model_loop'] for r in results):

@@ -15,6 +15,7 @@ import time
 from typing import Dict, List
 
 from waam_common.tables import format_table
+from waam_tools.offline import baseline_key
 
 MM = 1e3
 
@@ -40,6 +41,7 @@ def _build(task):
             'finetune_accepted': sum(1 for x in res.finetune if x['accepted']),
             'finetune_runs': len(res.finetune),
             'next_layer_improved': [bool(j) for j in judged],
+            'end_steps': list(res.end_steps()), 'build_time_s': res.build_time,
             'fallbacks': sum(v for k, v in res.reasons.items() if k != 'ok')}
 
 
@@ -49,7 +51,11 @@ def _ratio(a, b):
 
 def summarise(results: List[dict], strategies: List[str]) -> Dict[str, dict]:
     """Per strategy and sweep point: medians, ratios to the baseline, shares of plants."""
-    base = {r['seed']: r['summary'] for r in results if r['strategy'] == 'baseline'}
+    base, base_label = {}, {}
+    for r in results:      # the first baseline of each plant is the reference
+        if r['strategy'] == 'baseline' and r['seed'] not in base:
+            base[r['seed']] = r['summary']
+            base_label[r['seed']] = json.dumps(r['parameters'], sort_keys=True)
     rnn = {(r['seed'], json.dumps(r['parameters'], sort_keys=True)): r['summary']
            for r in results if r['strategy'] == 'rnn'}
     out = {}
@@ -60,10 +66,16 @@ def summarise(results: List[dict], strategies: List[str]) -> Dict[str, dict]:
                 and json.dumps(r['parameters'], sort_keys=True) == label]
         h = [r['summary']['mean_height_sd'] for r in rows]
         w = [r['summary']['mean_width_sd'] for r in rows]
+        ends = [max(abs(v) for v in r['end_steps']) for r in rows if 'end_steps' in r]
         entry = {'strategy': strategy, 'parameters': json.loads(label), 'plants': len(rows),
                  'median_height_sd': statistics.median(h), 'median_width_sd': statistics.median(w)}
-        with_base = [r for r in rows if r['seed'] in base]
-        if with_base and strategy != 'baseline':
+        if ends:
+            entry.update({'median_end_step': statistics.median(ends), 'worst_end_step': max(ends),
+                          'median_build_time_s': statistics.median(
+                              r['build_time_s'] for r in rows)})
+        with_base = [r for r in rows if r['seed'] in base and not (
+            strategy == 'baseline' and base_label[r['seed']] == label)]
+        if with_base:
             hr = [_ratio(r['summary']['mean_height_sd'], base[r['seed']]['mean_height_sd'])
                   for r in with_base]
             sr = [_ratio(r['summary']['mean_height_sd'] + r['summary']['mean_width_sd'],
@@ -122,8 +134,9 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
     for seed in seeds:
         for point, cfg, fb, popts in configs:
             for strategy in strategies:
-                if strategy == 'baseline' and point and any(
-                        t[0] == seed and t[1] == 'baseline' for t in tasks):
+                if strategy == 'baseline' and any(
+                        t[0] == seed and t[1] == 'baseline'
+                        and baseline_key(t[2]) == baseline_key(point) for t in tasks):
                     continue
                 tasks.append((seed, strategy, point, cfg, fb, popts, model_path, loglog_path,
                               args.layers, args.seed, args.dwell))
@@ -143,44 +156,57 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     wall = time.perf_counter() - t0
-    base = {r['seed']: r['summary'] for r in results if r['strategy'] == 'baseline'}
+    base = {}
+    for r in results:
+        if r['strategy'] == 'baseline':
+            base.setdefault(r['seed'], r)
     rows = []
     for r in results:
-        m, b = r['summary'], base.get(r['seed'])
+        ref = base.get(r['seed'])
+        m, b = r['summary'], None if ref is None or ref is r else ref['summary']
         label = ' '.join('%s=%s' % kv for kv in r['parameters'].items()) or 'yaml'
         rows.append([str(r['seed']), r['family'], r['strategy'],
-                     '-' if r['strategy'] == 'baseline' else label,
+                     label if r['parameters'] else '-',
                      '%.3f' % (MM * m['mean_height_sd']), '%.3f' % (MM * m['mean_width_sd']),
                      '%.3f' % (MM * m['mean_height_sd_ex']),
-                     '-' if b is None or r['strategy'] == 'baseline' else
+                     '-' if b is None else
                      '%.2f' % _ratio(m['mean_height_sd'], b['mean_height_sd']),
-                     '-' if b is None or r['strategy'] == 'baseline' else
+                     '-' if b is None else
                      '%.2f' % _ratio(m['mean_height_sd'] + m['mean_width_sd'],
                                      b['mean_height_sd'] + b['mean_width_sd']),
                      '%d/%d' % (r['finetune_accepted'], r['finetune_runs'])
-                     if r['finetune_runs'] else '-'])
+                     if r['finetune_runs'] else '-',
+                     '%+.2f / %+.2f' % tuple(MM * v for v in r['end_steps']),
+                     '%.0f' % r['build_time_s']])
     print('panel of %d plants (%s), %d layers, noise seed %d, in process [mm]'
           % (len(seeds), args.panel, args.layers, args.seed))
     print(format_table(['plant', 'family', 'strategy', 'parameters', 'height', 'width',
-                        'height EX', 'height / base', '(h+w) / base', 'fine-tuned'], rows))
+                        'height EX', 'height / base', '(h+w) / base', 'fine-tuned',
+                        'ends', 'build s'], rows))
     summary = summarise(results, strategies)
     srows = []
     for e in summary.values():
         def pct(key):
             return '-' if e.get(key) is None else '%.0f %%' % (100 * e[key])
         srows.append([e['strategy'],
-                      '-' if e['strategy'] == 'baseline' else
                       ' '.join('%s=%s' % kv for kv in e['parameters'].items()) or 'yaml',
                       '%.3f' % (MM * e['median_height_sd']), '%.3f' % (MM * e['median_width_sd']),
                       '-' if 'median_height_ratio' not in e else '%.2f' % e['median_height_ratio'],
                       '-' if 'worst_height_ratio' not in e else '%.2f' % e['worst_height_ratio'],
                       pct('height_below_baseline'), pct('sum_below_baseline'),
-                      pct('sum_at_or_below_rnn'), pct('updates_helped')])
+                      pct('sum_at_or_below_rnn'), pct('updates_helped'),
+                      '-' if 'median_end_step' not in e else '%.2f / %.2f' % (
+                          MM * e['median_end_step'], MM * e['worst_end_step']),
+                      '-' if 'median_build_time_s' not in e else
+                      '%.0f' % e['median_build_time_s']])
     print(format_table(['strategy', 'parameters', 'median height', 'median width',
                         'median h / base', 'worst h / base', 'h < base', 'h+w < base',
-                        'h+w <= rnn', 'updates helped'], srows))
+                        'h+w <= rnn', 'updates helped', 'end step median / worst',
+                        'build s'], srows))
     print('ratios: to the baseline on the same plant; h+w: height SD + width SD; '
-          'updates helped: accepted fine-tunings that predicted the next layer better')
+          'updates helped: accepted fine-tunings that predicted the next layer better; '
+          'end step: the larger |mean height over the first or last 5 mm - the middle\'s| '
+          'of the finished wall')
     print('%d builds in %.0f s (%d jobs)' % (len(results), wall, args.jobs))
     if args.plot:
         plot(summary, args.plot, 'panel %s, %d plants, %d layers' % (args.panel, len(seeds),

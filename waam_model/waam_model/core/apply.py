@@ -15,7 +15,7 @@ from typing import Iterable, List, Optional, Sequence as Seq, Tuple
 import numpy as np
 
 from .basis import detect_basis, resample_to_period
-from .context import derive_context, MEASURED_CONTEXT
+from .context import derive_context
 from .dataset import Sequence
 
 CONTROL_PERIOD = 0.1
@@ -42,15 +42,9 @@ def period_ratio(seqs: Iterable[Sequence], period: float = CONTROL_PERIOD) -> Op
 
 
 def missing_inputs(seqs: Seq[Sequence], inputs: Seq[str]) -> List[str]:
-    """Declared context inputs the sequences do not carry: a derived one absent from any
-    sequence (the context was not derived), a measured one absent from all of them."""
-    out = []
-    for name in inputs[2:]:
-        have = [name in q.context for q in seqs]
-        if (name in MEASURED_CONTEXT and not any(have)) or \
-                (name not in MEASURED_CONTEXT and not all(have)):
-            out.append(name)
-    return out
+    """Declared context inputs that none of the sequences carries (where some do and others
+    not, the others read the input's training mean, as a missing value online)."""
+    return [name for name in inputs[2:] if not any(name in q.context for q in seqs)]
 
 
 def check_sequences(model, seqs: Seq[Sequence], period: float = CONTROL_PERIOD) -> None:

@@ -42,6 +42,13 @@ the previous (3-layer-wall) model did better than the plain RNN on every seed ru
 W = I, offline and through the graph; the shipped tall-wall model already carries the hot
 wall's level, and the offset gains less (docs/RESULTS.md).
 
+``scope='output'`` fits the output layer ``C, d`` of ``y = C x + d``: for rnn/gru/lstm the
+state does not depend on them, so the loss is a ridge regression of each output on
+``[x, 1]`` with its prior at the current weights, solved in closed form (the Bayesian
+linear update of the last layer); the NARX runs the Adam loop on its last layer. It moves
+the input Jacobian through ``C``, which the sensitivity rule then checks. On the training
+panel of plants it did not beat the offset (docs/RESULTS.md, the plant panel).
+
 Defaults: ``lam=1e-2``, ``epochs=100``, ``lr=5e-3`` (Adam, full batch, gradient clipping 1.0);
 a size-16 RNN on one 150-sample layer takes about 0.5 s on one CPU core.
 """

@@ -33,8 +33,10 @@ from waam_sim_hw.core.robot import SimRobot
 SUBSTEPS_PER_PERIOD = 5
 SAMPLE_LAG = 0.001        # m, the bead is sampled this far behind the torch (laid, final)
 MAX_LAYER_TIME = 3600.0   # s, a layer that has not reached its end by then is an error
+INTERPASS_STEP_S = 1.0    # s, how often an interpass wait reads the temperature proxy
 
 InputFn = Callable[[int, int, float], tuple[float, float]]
+EndFn = Callable[[int], tuple[float, float]]
 
 
 @dataclass
@@ -74,6 +76,8 @@ class BuildResult:
     layer_width_maps: list         # w(s) [m] of each layer
     sim_time: float                # s of process time (layers and waits)
     wall_time: float               # s of wall-clock time the simulation took
+    dwells: list = None            # s, the wait after each layer
+    crater_fills: list = None      # s, the crater fill at the end of each layer
 
     @property
     def real_time_factor(self) -> float:
@@ -115,7 +119,8 @@ class BuildResult:
 def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
                         torch_speed: float = 0.0075, wire_feed_rate: float = 0.0635,
                         control_period: float = 0.1, dwell: float = 45.0, seed: int = 0,
-                        input_fn: InputFn | None = None) -> BuildResult:
+                        input_fn: InputFn | None = None, end_fn: EndFn | None = None,
+                        interpass: tuple[float, float, float] | None = None) -> BuildResult:
     """
     Build `n_layers` back and forth (layer i runs +1 if i is even) and record it.
 
@@ -123,8 +128,12 @@ def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
     inputs (v_T [m/s], v_W [m/s]) come from `input_fn(layer, k, s)` (k: period index,
     s: torch position [m]) or are the constants `torch_speed`, `wire_feed_rate`; robot
     and plant advance in sub-steps of control_period / 5 until the torch reaches the path
-    end; then arc off, end_layer and `dwell` [s] of idle cooling. The plant is reset with
-    `seed`; the robot's path length must equal the plant's.
+    end; then, where `end_fn(layer)` gives a crater fill (t_cf [s], v_W [m/s]), the torch
+    is held at the path end with the arc on for t_cf; then arc off, end_layer and `dwell`
+    [s] of idle cooling, or with `interpass` = (T_ip [degC], min, max dwell [s]) the wait
+    until the temperature proxy at the next layer's start point is at or below T_ip
+    (checked every INTERPASS_STEP_S), within [min, max]. The plant is reset with `seed`;
+    the robot's path length must equal the plant's.
     """
     if abs(robot.params.length - plant.length) > 1e-9:
         raise ValueError('robot path length %g m differs from the plant length %g m'
@@ -132,7 +141,7 @@ def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
     dt = control_period / SUBSTEPS_PER_PERIOD
     max_periods = int(MAX_LAYER_TIME / control_period)
     plant.reset(seed)
-    records, heights = [], []
+    records, heights, dwells, fills = [], [], [], []
     sim_time = 0.0
     wall0 = time.perf_counter()
     for layer in range(n_layers):
@@ -160,15 +169,39 @@ def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
             top, width, prev = plant.surface(s - direction * back)
             rows.append((k * control_period, s, v_t, v_w, top - prev, width,
                          plant.temperature_proxy(s, direction)))
+        t_cf = 0.0
+        if end_fn is not None:
+            t_cf, v_cf = end_fn(layer)
+            t_cf = max(float(t_cf), 0.0)
+            n_fill = int(round(t_cf / dt))
+            for _ in range(n_fill):
+                plant.step(dt, robot.s, 0.0, v_cf, True)
+            t_cf = n_fill * dt
         plant.end_layer()
-        plant.idle(dwell)
-        sim_time += k * control_period + dwell
+        wait = dwell
+        if interpass is not None and layer + 1 < n_layers:
+            t_ip, lo, hi = interpass
+            nxt = 1 if (layer + 1) % 2 == 0 else -1
+            s_next = 0.0 if nxt > 0 else plant.length
+            wait = 0.0
+            if lo > 0.0:
+                plant.idle(lo)
+                wait = lo
+            while wait < hi and plant.temperature_proxy(s_next, nxt) > t_ip:
+                step = min(INTERPASS_STEP_S, hi - wait)
+                plant.idle(step)
+                wait += step
+        else:
+            plant.idle(dwell)
+        dwells.append(wait)
+        fills.append(t_cf)
+        sim_time += k * control_period + t_cf + wait
         heights.append(plant.height_map()[1])
         cols = np.array(rows, dtype=float).reshape(-1, 7).T
         records.append(LayerRecord(layer, direction, *cols))
     wall_time = time.perf_counter() - wall0
     return BuildResult(records, plant.height_map()[0], heights, plant.layer_height_maps(),
-                       plant.layer_width_maps(), sim_time, wall_time)
+                       plant.layer_width_maps(), sim_time, wall_time, dwells, fills)
 
 
 def main(argv=None) -> None:

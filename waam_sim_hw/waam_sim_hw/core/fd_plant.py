@@ -30,7 +30,22 @@ half as fast):
   of the path end the crater takes up to 30 % of the bead.
 - **Flow:** the pool fills a low spot of the previous layer by 30 % of its depth below the
   mean within 5 mm.
-- **At rest:** with the torch slower than 0.5 mm/s the melted wire spills; nothing builds.
+- **At rest (crater fill):** with the torch slower than 0.5 mm/s (a step covers less than
+  a grid point) no bead trails a moving pool, so the point-wise bead above does not
+  apply, but the wire still melts at 0.98 pi r^2 v_W (times the fill) and freezes where
+  the arc stands. After the first 0.1 s of the stop (the standing pool swells; that melt
+  spills as before) it builds a mound on the bead laid behind the torch (`wall_maps`:
+  weight (1 - d / l)^2, l = sqrt(3 V / 3 mm) for the volume V of the mound, at least the
+  crater length, longer where a point would pass the 60 mm^2 cap), so a crater fill
+  (torch held at the path end, arc on) raises and widens the wall end instead of
+  spilling. Each point's cross-section A grows by its share, its width follows the width
+  law above, w ~ A^0.5, at the temperature of the last step on the move (under a standing
+  arc the wall top climbs to 1800 degC, beyond the law's range), dh = A / w plus the flow
+  term laid with the bead (never below the bead's); the crater takes its share of the
+  mound as of the bead. A torch that has laid nothing since arc on (the arc start) still
+  lets the wire spill: the pool fills as above.
+- **Ledger:** `layer_volumes()` closes each layer's balance melted + ignition - runoff -
+  overflow = deposited over the cross-sections laid (`wall_maps.WallMaps.layer_volumes`).
 
 SI units, degC; the plant protocol of `protocol.py`.
 """
@@ -53,6 +68,12 @@ BASE_GAIN, BASE_LOSS = 0.0045, 0.004
 HEAT_PER_WATT = 0.35 / 1.1
 AMBIENT_C = 25.0
 MAX_C = 1800.0
+#: m, wire radius; share of the wire melted into the bead
+WIRE_RADIUS, MELT_SHARE = 0.0006, 0.98
+#: m^2, the bead's reference cross-section A* and the cap of a point's cross-section
+REF_AREA, MAX_AREA = 9.38e-6, 6e-5
+#: m, clamps of the bead width
+MIN_WIDTH, MAX_WIDTH = 0.002, 0.012
 
 
 @dataclass(frozen=True)
@@ -110,6 +131,7 @@ class FdWallPlant(WallMaps):
         self._reset_maps()
         self._noise = 0.0
         self._t_arc = 0.0
+        self._local_moving = self.p.ambient_c
 
     # --- heat ---------------------------------------------------------------------------
     def _conduct(self, dt: float, q=None) -> None:
@@ -144,6 +166,7 @@ class FdWallPlant(WallMaps):
             self._conduct(dt)
             self._t_arc = 0.0
             self._last_s = None
+            self._end_rest()
             return
         p = self.p
         feed = max(float(wire_feed_rate), 0.0)
@@ -151,26 +174,53 @@ class FdWallPlant(WallMaps):
         self._conduct(dt, p.heat_per_watt * power
                       * np.exp(-0.5 * ((self.x - s) / p.heat_sigma_m) ** 2))
         self._t_arc += dt
-        if torch_speed < 5e-4:
-            return      # the first step on the move lays the point it starts from
+        self._ledger['wire'] += math.pi * WIRE_RADIUS ** 2 * feed * dt
         fill = 1.0 - (1.0 - p.fill_start) * math.exp(-self._t_arc / p.fill_time_s)
-        area = min(0.98 * math.pi * 0.0006 ** 2 * feed * fill / float(torch_speed), 6e-5)
+        i = int(round(s / DX))
+        local = float(self.T[max(0, i - 6):i + 7].mean())
+        if torch_speed < 5e-4:
+            # at rest: a mound behind the torch (module docstring); the first step on the
+            # move lays the point it starts from
+            # the width law at the temperature of the last step on the move (under a
+            # standing arc the wall top climbs to MAX_C, beyond the law's range)
+            hot = self._local_moving
+            coef = p.ref_width_m * (1.0 + p.width_temperature_gain * (hot - 700.0) / 700.0) \
+                * (1.0 + self._noise) / REF_AREA ** p.width_area_exponent
+            melt = MELT_SHARE * math.pi * WIRE_RADIUS ** 2 * feed * fill * dt
+            self._rest_melt(s, dt, melt, coef, p.width_area_exponent, MIN_WIDTH, MAX_WIDTH,
+                            p.crater_length_m, MAX_AREA)
+            return
+        melted = MELT_SHARE * math.pi * WIRE_RADIUS ** 2 * feed * fill / float(torch_speed)
+        area = min(melted, MAX_AREA)
+        capped = area
         to_end = (self.length - s) if self.direction > 0 else s
         if to_end < p.crater_length_m:
             area *= 1.0 - p.crater_loss + p.crater_loss * to_end / p.crater_length_m
-        i = int(round(s / DX))
-        local = float(self.T[max(0, i - 6):i + 7].mean())
         self._noise = 0.9 * self._noise + 0.1 * float(self.rng.normal(0.0, p.noise_std))
-        ratio = area / 9.38e-6
+        ratio = area / REF_AREA
         grow = math.sqrt(ratio) if p.width_area_exponent == 0.5 else \
             ratio ** p.width_area_exponent
         w = p.ref_width_m * grow * (
             1.0 + p.width_temperature_gain * (local - 700.0) / 700.0)
-        w = min(max(w * (1.0 + self._noise), 0.002), 0.012)
+        w = min(max(w * (1.0 + self._noise), MIN_WIDTH), MAX_WIDTH)
+        self._local_moving = local
         j0, j1 = max(0, i - 10), min(self.x.size, i + 11)
         dh = area / w + p.flow_fill * max(0.0, float(self._prev[j0:j1].mean())
                                           - float(self._prev[i]))
-        self._lay(s, i, dh, w)
+        self._lay(s, i, dh, w, area, melted, overflow=melted - capped)
+
+    def _crater_keep(self, x: np.ndarray) -> np.ndarray:
+        """Share of the bead (and mound) the crater leaves at the points x [m]."""
+        p = self.p
+        to_end = (self.length - x) if self.direction > 0 else x
+        return np.where(to_end < p.crater_length_m, 1.0 - p.crater_loss
+                        + p.crater_loss * to_end / p.crater_length_m, 1.0)
+
+    def _mound_dh(self, idx, area, w, area0, w0, dh0) -> np.ndarray:
+        """dh = A / w with the flow term the bead was laid with, not below the bead's."""
+        with np.errstate(divide='ignore', invalid='ignore'):
+            dh = np.where(area0 > 0.0, dh0 + area / w - area0 / w0, area / w)
+        return np.maximum(dh, np.nan_to_num(dh0))
 
     def idle(self, dt: float) -> None:
         t = 0.0

@@ -9,6 +9,11 @@ chosen on many plants and reported on plants it was not chosen on.
 - ``rosenthal``: `rosenthal_plant.RosenthalWallPlant` (Rosenthal's moving line source with
   end images, a lumped interpass temperature, parabolic bead cap).
 
+Each family is its plant class built with the drawn constants (`_make`), so a panel plant
+behaves as that class: with the torch at rest and the arc on (a crater fill at the path
+end) all three lay the wire melted as a mound behind the torch (`wall_maps`), and all
+keep a volume ledger (`layer_volumes()`).
+
 `draw_plant(seed)` picks the family from the seed (seed mod 3) and draws every parameter
 below uniformly in its range, from a generator seeded by the seed; a drawn plant must pass
 `protocol.check_plant` and lay a sensible wall at the nominal input u* = (7.5, 63.5) mm/s

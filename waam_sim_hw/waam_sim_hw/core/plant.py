@@ -56,9 +56,33 @@ Model (all constants in `PlantParams`):
 * Noise. Smooth multiplicative AR(1) fluctuations along s of the width (volume conserved,
   so dh moves the other way) and of the melt rate, drawn from `numpy.random.Generator`
   seeded by `reset(seed)`.
-* Limits. No deposit with the arc off; with the torch at rest the pool swells to
-  `max_area_m2` and the excess spills (recorded as overflow), so the deposit stays bounded
-  (also per cell). Widths are clamped to [`min_width_m`, `max_width_m`], the band
+* Torch at rest (crater fill). With the arc on and the torch slower than 0.5 mm/s (or
+  standing at the path end for part of a step) after it has moved in this arc, the pool
+  reservoir above no longer applies: nothing trails behind a moving pool. For the first
+  0.1 s of the stop (`wall_maps.POOL_SWELL_S`) the pool swells as before (the standing
+  pool is larger; it runs off at arc off, or lays out when the torch moves on); from then
+  on the pool keeps its area and the wire melted, Q dt, freezes where the arc stands. It
+  is laid as a mound on the cells around the torch, behind it at the path end
+  (`wall_maps.mound_shares`): weight (1 - d / l) ** 2 over the distance d from the torch,
+  l = sqrt(3 V / 3 mm) for the volume V of the mound but at least `pool_length_m`, and
+  longer where a cell would pass `max_area_m2`: its peak stays about 3 mm times its
+  length as it grows (a heap spreads as it rises). Each cell's cross-section A = V / ds
+  grows, its width follows the width law above, w ~ A ** a, with the pool temperature of
+  the moment the torch stopped (under a standing arc the lumped band climbs to
+  `max_temperature_c`, far beyond the range the law is calibrated on), the cell's own
+  width factor and the pool's blended by volume, clamped as below, and dh =
+  `rectangle_fill` * A / w. The crater at arc off then takes its share of what is there.
+  So a crater fill (torch held at the path end, arc on, for t_cf at v_W) puts Q (t_cf -
+  0.1 s) into the last several mm of the layer, higher and wider there, and the ledger
+  still closes. The 0.1 s also keeps the deposit of the in-process build driver exactly
+  as it was: its torch waits at the path end with the arc on for the rest of the last
+  control period (under 0.1 s). Where the torch moves the deposit is unchanged.
+* Limits. No deposit with the arc off. At rest right after arc on (before the torch first
+  moves: the arc start, kept as it was) the pool swells to `max_area_m2` and the excess
+  spills (recorded as overflow); so does the pool on the move where Q / v_T passes
+  `max_area_m2` (below about 1.5 mm/s, or 2 mm/s at the highest feed with the hot start).
+  Every cell holds at most `max_area_m2` * ds, the excess spills (overflow), so the
+  deposit stays bounded. Widths are clamped to [`min_width_m`, `max_width_m`], the band
   temperature to `max_temperature_c`.
 
 Every layer keeps a volume ledger (`layer_volumes()`) that closes the mass balance.
@@ -69,6 +93,7 @@ import numpy as np
 from scipy.fft import dct, idct
 
 from waam_sim_hw.core.presets import load_preset, PlantParams
+from waam_sim_hw.core.wall_maps import MOUND_SLOPE_M, mound_shares, POOL_SWELL_S
 
 _MM = 1e3            # mm per m
 _SIGMA_SB = 5.670374419e-14   # W / (mm^2 K^4)
@@ -76,6 +101,7 @@ _KELVIN = 273.15
 _SUBPOS = 4          # heat-kernel positions per grid cell
 _IDLE_FIRST_STEP = 0.25   # s, first step of idle()
 _IDLE_GROWTH = 1.6        # growth of the idle() steps
+_REST_SPEED = 0.5         # mm/s: a torch slower than this is at rest (lays the mound)
 
 
 class ThinWallPlant:
@@ -372,6 +398,7 @@ class ThinWallPlant:
         self._Wv = [0.0] * n       # volume-weighted width sum [mm^4]
         self._dh = [0.0] * n       # height increment [mm]
         self._w = [0.0] * n        # width [mm]
+        self._rest = None          # the mound of the current stop
         self._h_before = self._h.copy()
         self._w_before = self._w_top.copy()
         self._hb_list = self._h_before.tolist()
@@ -457,8 +484,12 @@ class ThinWallPlant:
         self._t_on = 0.0
         self._d_on = 0.0
         self._ap = p.ignition_area_m2 * _MM ** 2
+        self._moved = False
+        self._rest = None
+        self._t_rest = 0.0
         self._ledger['ignition'] += self._lp * self._ap
         self._theta = self._temp_at(x) + p.ignition_superheat_c
+        self._theta_stop = self._theta
         self._n_w = p.width_noise_std * self._normal()
         self._n_q = p.melt_noise_std * self._normal()
 
@@ -466,6 +497,7 @@ class ThinWallPlant:
         """Arc off at `x` [mm]: the pool runs off and a crater forms behind `x`."""
         p = self.params
         self._arc = False
+        self._rest = None
         lost = self._lp * self._ap
         self._ap = 0.0
         lc = p.crater_length_m * _MM
@@ -503,7 +535,24 @@ class ThinWallPlant:
             blob = self._v_start * ((1.0 - self._d_on / lb) ** 3 - (1.0 - d1 / lb) ** 3)
             self._ledger['ignition'] += blob
             self._d_on += dist
-        if dist > 0.0:
+        # at rest: slower than _REST_SPEED, or standing at the path end (a step clipped)
+        moving = v >= _REST_SPEED and dist > 0.0
+        if moving:
+            self._moved = True
+            self._rest = None
+            self._t_rest = 0.0
+        elif self._moved:
+            if self._t_rest == 0.0:
+                self._theta_stop = self._theta    # the pool when the torch stopped
+            self._t_rest += h
+        mound = 0.0
+        if not moving and self._moved and self._t_rest > POOL_SWELL_S + 1e-9:
+            # at rest after the torch moved, once the pool has swollen: the pool keeps its
+            # area, the melt (and any start deposit) freezes into the mound at the torch
+            a_new = ap
+            vol = 0.0
+            mound = q * h + blob
+        elif dist > 0.0:
             a_in = q * h / dist
             a_new = a_in + (ap - a_in) * math.exp(-dist / lp)
             vol = q * h - lp * (a_new - ap) + blob
@@ -533,6 +582,59 @@ class ThinWallPlant:
             rho = math.exp(-dist / (p.melt_noise_length_m * _MM))
             self._n_q = (rho * self._n_q
                          + math.sqrt(1.0 - rho * rho) * p.melt_noise_std * self._normal())
+        if mound > 0.0:
+            self._lay_mound(x1, mound)
+
+    def _lay_mound(self, x: float, vol: float) -> None:
+        """Add `vol` [mm^3] melted at rest at `x` [mm] to the mound of this stop and lay
+        the whole mound anew on the cells as they were when the stop began."""
+        p = self.params
+        r = self._rest
+        if r is None:
+            r = self._rest = {'V': 0.0, 'V0': np.array(self._V), 'W0': np.array(self._Wv),
+                              'w0': list(self._w), 'dh0': list(self._dh),
+                              'idx': [], 'over': 0.0}
+        r['V'] += vol
+        cell = self._cell
+        V0, W0 = r['V0'], r['W0']
+        idx, dv, _ = mound_shares(self._s, cell, x, r['V'], V0 / cell,
+                                  np.ones(self._n, dtype=bool), self._lp,
+                                  MOUND_SLOPE_M * _MM, self._a_max)
+        fill = p.rectangle_fill
+        for i in r['idx']:                    # back to the wall at the start of the stop
+            self._V[i] = float(V0[i])
+            self._Wv[i] = float(W0[i])
+            self._w[i] = r['w0'][i]
+            self._dh[i] = r['dh0'][i]
+        # the width law: w = c A ** a, c from the pool temperature when the torch stopped
+        # (the lumped band climbs to its cap under a standing arc, far beyond the range
+        # the law holds in) and the noise
+        phi = max(self._theta_stop - self._ta, 1.0) / self._phi_ref
+        a = p.width_area_exponent
+        c_now = (p.ref_width_m * _MM * phi ** p.width_temperature_exponent
+                 * (1.0 + self._n_w) / self._a_ref ** a)
+        w_lo, w_hi = p.min_width_m * _MM, p.max_width_m * _MM
+        over = 0.0
+        for i, d in zip(idx.tolist(), dv.tolist()):
+            v0 = float(V0[i])
+            v = v0 + d
+            cap = self._a_max * cell[i]
+            if v > cap:
+                over += v - cap
+                d -= v - cap
+                v = cap
+            area = v / cell[i]
+            # volume-weighted width factor: the cell's own (w0 / A0 ** a) and the pool's
+            c = c_now if v0 <= 0.0 else (W0[i] / (v0 / cell[i]) ** a + c_now * d) / v
+            w = min(max(c * area ** a, w_lo), w_hi)
+            self._V[i] = v
+            self._Wv[i] = w * v
+            self._w[i] = w
+            self._dh[i] = fill * area / w
+        if not len(idx):
+            over = r['V']
+        self._ledger['overflow'] += over - r['over']
+        r['over'], r['idx'] = over, idx.tolist()
 
     def _lay(self, x0: float, x1: float, vol: float, width: float) -> None:
         """Spread `vol` [mm^3] of bead of `width` [mm] over the cells under [x0, x1]."""

@@ -22,6 +22,21 @@ integration: `RosenthalWallPlant` (`--plant waam_sim_hw.core.rosenthal_plant:Ros
   `start_length_m`; at arc off the pool runs off and the crater takes `crater_loss` of the
   bead at the arc-off point, falling linearly over `crater_length_m`.
 - **Noise:** AR(1) fluctuations of the width and of the melt rate along the path.
+- **At rest (crater fill):** with the torch slower than 0.5 mm/s no bead trails a moving
+  pool (and Rosenthal's quasi-steady solution does not hold), but the wire still melts at
+  eta_d pi r_w^2 v_W and freezes where the arc stands. After the first 0.1 s of the stop
+  (the standing pool swells; that melt runs off as before) it builds a mound on the bead
+  laid behind the torch (`wall_maps`: weight (1 - d / l)^2, l = sqrt(3 V / 3 mm) for the
+  volume V of the mound, at least `crater_length_m`, longer where a point would pass the
+  60 mm^2 cap), so a crater fill (torch held at the path end, arc on) raises and widens
+  the wall end instead of letting the wire run off. Each point's cross-section A grows by
+  its share, its width follows the width law above, w ~ A^a, with the pool temperature of
+  the last step on the move, and dh from the parabolic cap as above (never below the
+  bead's); the crater takes its share of the mound as of the bead. A torch that has laid
+  nothing since arc on (the arc start) still lets the wire run off.
+- **Ledger:** `layer_volumes()` closes each layer's balance melted + ignition - runoff -
+  overflow = deposited over the cross-sections A laid (`wall_maps.WallMaps.layer_volumes`;
+  the dh clamp to [0, 6 mm] is not counted).
 
 SI units, degC; the plant protocol of `protocol.py`.
 """
@@ -36,6 +51,12 @@ from waam_sim_hw.core.wall_maps import WallMaps
 #: m, spacing of the height and width maps
 DX = 0.0005
 MAX_C = 2500.0
+#: m^2, the reference cross-section of the width law and the cap of a point's
+REF_AREA, MAX_AREA = 9.2e-6, 6e-5
+#: m, clamps of the bead width
+MIN_WIDTH, MAX_WIDTH = 0.002, 0.012
+#: m/s, a torch slower than this is at rest
+REST_SPEED = 5e-4
 
 
 @dataclass(frozen=True)
@@ -114,6 +135,7 @@ class RosenthalWallPlant(WallMaps):
         self._v = 0.0
         self._q = 0.0
         self._laid_start = 0.0
+        self._rise = 1.0
 
     # --- heat ---------------------------------------------------------------------------
     def _time_constant(self) -> float:
@@ -165,38 +187,73 @@ class RosenthalWallPlant(WallMaps):
             self._store(dt, 0.0)
             self._t_arc = 0.0
             self._last_s = None
+            self._end_rest()
             return
         feed = max(float(wire_feed_rate), 0.0)
         self._v = max(float(torch_speed), 0.0)
         self._q = p.arc_efficiency * p.power_ref_w * (feed / 0.0635) ** p.power_exponent
         self._store(dt, self._q)
         self._t_arc += dt
-        if self._v < 5e-4:
-            return      # at rest the melted wire runs off; the first step on the move lays
+        self._ledger['wire'] += math.pi * p.wire_radius_m ** 2 * feed * dt
+        if self._v < REST_SPEED:
+            # at rest: a mound behind the torch (module docstring); the first step on the
+            # move lays the point it starts from
+            coef = p.ref_width_m * self._rise ** p.width_temperature_exponent \
+                * (1.0 + self._noise[0]) / REF_AREA ** p.width_area_exponent
+            melt = p.deposition_efficiency * math.pi * p.wire_radius_m ** 2 * feed \
+                * (1.0 + self._noise[1]) * dt
+            self._rest_melt(s, dt, max(melt, 0.0), coef, p.width_area_exponent,
+                            MIN_WIDTH, MAX_WIDTH, p.crater_length_m, MAX_AREA)
+            return
         decay = math.exp(-self._v * dt / p.noise_length_m)
         self._noise = decay * self._noise + math.sqrt(1.0 - decay ** 2) * self.rng.normal(
             0.0, [p.width_noise_std, p.melt_noise_std])
         area = p.deposition_efficiency * math.pi * p.wire_radius_m ** 2 * feed / self._v
-        area = min(area * (1.0 + self._noise[1]), 6e-5)
+        melted = area * (1.0 + self._noise[1])
+        area = min(melted, MAX_AREA)
+        overflow = melted - area
+        start = 0.0
         travelled = self._v * self._t_arc
         if travelled < p.start_length_m and self._laid_start < p.start_volume_m3:
             extra = min(p.start_volume_m3 - self._laid_start,
                         2.0 * p.start_volume_m3 * self._v * dt / p.start_length_m)
             self._laid_start += extra
-            area += extra / max(self._v * dt, 1e-9)
+            start = extra / max(self._v * dt, 1e-9)
+            area += start
         to_end = (self.length - s) if self.direction > 0 else s
         if to_end < p.crater_length_m:
             area *= 1.0 - p.crater_loss * (1.0 - to_end / p.crater_length_m)
         t_pool = min(self.T_ip + self._field(s, -p.pool_rear_m), MAX_C)
         rise = max(t_pool - p.ambient_c, 1.0) / (p.ref_temperature_c - p.ambient_c)
-        w = p.ref_width_m * (area / 9.2e-6) ** p.width_area_exponent \
+        self._rise = rise
+        w = p.ref_width_m * (area / REF_AREA) ** p.width_area_exponent \
             * rise ** p.width_temperature_exponent
-        w = min(max(w * (1.0 + self._noise[0]), 0.002), 0.012)
+        w = min(max(w * (1.0 + self._noise[0]), MIN_WIDTH), MAX_WIDTH)
         i = min(int(round(s / DX)), self.x.size - 1)
         w_below = self._prev_w[i] if np.isfinite(self._prev_w[i]) else w
         dh = (area - 2.0 / 3.0 * p.cap_ratio * (w ** 2 - w_below ** 2)) / w
         dh = min(max(dh, 0.0), 0.006)
-        self._lay(s, i, dh, w)
+        self._lay(s, i, dh, w, area, melted, start, overflow)
+
+    def _crater_keep(self, x: np.ndarray) -> np.ndarray:
+        """Share of the bead (and mound) the crater leaves at the points x [m]."""
+        p = self.p
+        to_end = (self.length - x) if self.direction > 0 else x
+        return np.where(to_end < p.crater_length_m,
+                        1.0 - p.crater_loss * (1.0 - to_end / p.crater_length_m), 1.0)
+
+    def _mound_dh(self, idx, area, w, area0, w0, dh0) -> np.ndarray:
+        """dh of the parabolic cap on the layer below, moved from the bead's as laid, not
+        below the bead's."""
+        cap = 2.0 / 3.0 * self.p.cap_ratio
+        below = self._prev_w[idx]
+        known = np.isfinite(below)
+        new = (area - cap * (w ** 2 - np.where(known, below, w) ** 2)) / w
+        with np.errstate(divide='ignore', invalid='ignore'):
+            old = (area0 - cap * (w0 ** 2 - np.where(known, below, w0) ** 2)) / w0
+        dh = np.where(area0 > 0.0, dh0 + new - old, new)
+        # metal added does not lower the top (a wider cap on a wider layer below would)
+        return np.clip(np.maximum(dh, np.nan_to_num(dh0)), 0.0, 0.006)
 
     def idle(self, dt: float) -> None:
         self._q = 0.0

@@ -41,6 +41,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from waam_controller.core.ends import (apply_start_program, crater_fill_feed, EndLearner,
+                                       EndProgramConfig)
 from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
 from waam_controller.core.period import ControlPeriod
 from waam_controller.core.qp import ControllerConfig
@@ -79,6 +81,17 @@ class ClosedLoopResult:
     finetune: List[dict] = field(default_factory=list)
     reasons: Dict[str, int] = field(default_factory=dict)
     feedforward: List[dict] = field(default_factory=list)
+    ends: List[dict] = field(default_factory=list)      # the end programs, layer by layer
+    build_time: float = 0.0                             # s, layers, crater fills and waits
+
+    def end_steps(self, zone: float = 0.005, margin: float = 0.01) -> tuple:
+        """(first, last) [m]: the finished wall's mean height over the first and the last
+        `zone` of the path minus its mean height `margin` and more from either end."""
+        s, h = self.s_grid, self.heights[-1] if self.heights else None
+        if h is None:
+            return (float('nan'), float('nan'))
+        mid = h[(s >= s[0] + margin) & (s <= s[-1] - margin)].mean()
+        return (float(h[s <= s[0] + zone].mean() - mid), float(h[s >= s[-1] - zone].mean() - mid))
 
 
 def _model_predictor(model):
@@ -93,7 +106,9 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                    edge_exclusion: float = 0.005,
                    feedback: Optional[FeedbackConfig] = None,
                    horizon=(1, 1), start_input: str = 'nominal',
-                   start_regularisation: Optional[float] = None) -> ClosedLoopResult:
+                   start_regularisation: Optional[float] = None,
+                   ends: Optional[EndProgramConfig] = None,
+                   interpass: Optional[tuple] = None) -> ClosedLoopResult:
     """Build `n_layers` of a thin wall in process with one strategy.
 
     Args:
@@ -121,6 +136,14 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             starts from the current model inverted for the layer's mean targets
             (rnn_prediction's ``layer_start_input``), ``start_regularisation`` its
             ``layer_start_regularisation`` (None: core.horizon's default).
+        ends: the end programs (`waam_controller.core.ends`; default off): a start
+            program on the commanded v_T and a crater fill at the path end, fixed or
+            learned between layers from the plant's height map (the scanner's view after
+            the layer).  The model strategies' prediction advances with the command sent
+            (the programs applied), the QP from its own last decision.
+        interpass: (T_ip [degC], min, max dwell [s]): each layer waits until the
+            temperature proxy at its start point is at or below T_ip (instead of
+            `dwell`).
     """
     if start_input not in ('nominal', 'model'):
         raise ValueError("start_input %r is invalid; allowed: 'model', 'nominal'"
@@ -141,8 +164,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     needs_model = strategy in MODEL_STRATEGIES
     if needs_model and model is None:
         raise ValueError('strategy %r needs a model' % strategy)
-    ft_opts = {'lam': 0.01, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0,
-               'scope': 'offset', 'max_sensitivity_ratio': 2.0}
+    ft_opts = {'lam': 2.0, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0,
+               'scope': 'offset', 'max_sensitivity_ratio': 2.0, 'n_layers': 2}
     ft_opts.update(finetune_options or {})
     ft_layers = int(ft_opts.pop('n_layers', 1))
     if ft_layers < 1:
@@ -178,6 +201,9 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     st = {'rows': [], 'layer': None, 'fallbacks': 0}
     traces: List[LayerTrace] = []
     heights: List[np.ndarray] = []
+    end_cfg = ends if ends is not None else EndProgramConfig()
+    learner = EndLearner(end_cfg, length) if end_cfg.active else None
+    end_log: List[dict] = []
     tune_log: List[dict] = []
     reasons: Dict[str, int] = {}
 
@@ -200,6 +226,17 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                                  np.array([r[2] for r in rows]),
                                  np.array([r[3] for r in rows]), st['fallbacks'], ctx))
         heights.append(plant.height_map()[1].copy())
+        if learner is not None:
+            before = heights[-2] if len(heights) > 1 else np.zeros_like(heights[-1])
+            le = st.get('ends')
+            entry = {'layer': layer, 'direction': direction,
+                     'start_factor': le.start_factor, 'crater_fill_time': le.crater_fill_time,
+                     'crater_fill_feed': st.get('cf_feed')}
+            rec = learner.update(layer, direction, s_grid, before, heights[-1],
+                                 plant.layer_width_maps()[layer], st.get('cf_feed'))
+            if rec is not None:
+                entry['update'] = rec
+            end_log.append(entry)
         if 'judge' in st:
             judge(traces[-1])
         if fb is not None:
@@ -254,6 +291,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             direction = 1 if layer % 2 == 0 else -1
             st['layer'] = (layer, direction)
             st['rows'], st['fallbacks'] = [], 0
+            st['ends'] = learner.for_layer(direction) if learner is not None else None
+            st['s_arc_on'], st['u_sent'], st['cf_feed'] = s_now, None, None
             s_map, h_map = plant.height_map()
             prev_layer = PreviousLayer(s_map, h_map, substrate=layer == 0)
             u_start = u_nom
@@ -294,7 +333,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                 c_now = tracker.vector(s_now).copy()
                 c_next = tracker.vector(s_next).copy()
             if k > 0:
-                predictor.advance(u_prev, c_now)
+                predictor.advance(u_prev if st['u_sent'] is None else st['u_sent'], c_now)
             prediction = predict_ahead(predictor, u_prev, c_next, st_h['h'])
         if fb is not None and prediction is not None:
             # the scanner's measurement `scanner_offset` behind the torch
@@ -310,13 +349,29 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         if res.fell_back:
             st['fallbacks'] += 1
         u = np.array(out.u, dtype=float)
+        if st['ends'] is not None:
+            u = apply_start_program(u, abs(s_now - st['s_arc_on']), st['ends'], cfg.u_min,
+                                    cfg.u_max, st['u_sent'], cfg.du_max)
+            st['u_sent'] = u
         s_end = min(max(s_now + direction * float(u[0]) * period, 0.0), length)
         st['rows'].append((s_end, u, np.asarray(out.predicted_y, dtype=float),
                            np.asarray(out.y_target, dtype=float), c_next))
         return float(u[0]), float(u[1])
 
-    run_open_loop_build(plant, SimRobot(RobotParams(length=length)), n_layers=n_layers, control_period=period,
-                        dwell=dwell, seed=seed, input_fn=input_fn)
+    def end_fn(layer):
+        le = st.get('ends')
+        if le is None or not st['rows']:
+            st['cf_feed'] = None
+            return 0.0, 0.0
+        # the feed a fill uses (also when t_cf is 0: the learner needs it to start one)
+        st['cf_feed'] = crater_fill_feed(le, float(st['rows'][-1][1][1]), float(cfg.u_min[1]))
+        return le.crater_fill_time, st['cf_feed']
+
+    build = run_open_loop_build(plant, SimRobot(RobotParams(length=length)), n_layers=n_layers,
+                                control_period=period, dwell=dwell, seed=seed,
+                                input_fn=input_fn,
+                                end_fn=end_fn if learner is not None else None,
+                                interpass=interpass)
     close_layer()
     s_grid = plant.height_map()[0]
     stats = []
@@ -329,7 +384,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             tr.y[:, 0], tr.predicted[:, 0], tr.predicted[:, 1], (), tr.fallbacks,
             edge_exclusion, period_width=tr.y[:, 1]))
     return ClosedLoopResult(strategy, stats, build_summary(stats), traces, s_grid, heights,
-                            tune_log, reasons, ff_log)
+                            tune_log, reasons, ff_log, end_log, float(build.sim_time))
 
 
 @dataclass
