@@ -27,8 +27,13 @@ def adaptive(tmp_path_factory):
     with torch.no_grad():
         model.out.bias[0] += OFFSET / float(model.y_std[0])
     path = save_model(model, str(tmp / 'off_by_half_mm'), {'version': 1})
+    # a light regularisation, so that one layer shows the offset going: the shipped
+    # lambda = 2 (chosen on the plant panel for control) takes about a tenth of such an
+    # offset per layer (RESULTS, the plant panel)
+    from test_faults import params_dir
+    params = params_dir(tmp, 'waam_model', 'model_adapter', regularisation=0.01)
     result, out, _ = run_build(tmp, 'rnn_adaptive', layers=2, dwell=5.0,
-                               extra=['--model', str(path)])
+                               extra=['--model', str(path), '--params-dir', params])
     return result, out, str(path)
 
 
