@@ -166,3 +166,43 @@ def test_broken_bags_are_refused(tmp_path):
         f.truncate(os.path.getsize(mcap) // 2)
     with pytest.raises(BagError, match='cannot open bag'):
         plan_replay(bag)
+
+
+def test_replay_into_a_graph_with_a_build_running_is_refused_unless_told(tmp_path):
+    """A sequencer's latched plan says a build runs: the replay refuses to play into it
+    (it would drive the live cell with old data) and names the build; --into-live plays."""
+    from waam_interfaces.msg import LayerPlan
+    from waam_tools.replay import LiveBuildError
+    bag = str(tmp_path / 'old')
+    _write_bag(bag)
+    domain = next_domain_id()
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = Node('build_sequencer', context=ctx)
+    plan = node.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
+    plan.publish(LayerPlan(build_id='live-1', layer=3, active=True))
+    old = os.environ.get('ROS_DOMAIN_ID')
+    os.environ.update(ros_env(domain))
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05)
+                                               for _ in iter(stop.is_set, True)])
+    spinner.start()
+    try:
+        with pytest.raises(LiveBuildError, match='build live-1 is running'):
+            replay(bag, rate=50.0, start_delay=0.0, match_timeout=0.0, log=lambda *_: None)
+        assert replay(bag, rate=50.0, start_delay=0.0, match_timeout=0.0,
+                      log=lambda *_: None, into_live=True) == 2 * N
+        plan.publish(LayerPlan(build_id='live-1', active=False))   # the build ended
+        assert replay(bag, rate=50.0, start_delay=0.0, match_timeout=0.0,
+                      log=lambda *_: None) == 2 * N
+    finally:
+        stop.set()
+        spinner.join(5.0)
+        if old is None:
+            os.environ.pop('ROS_DOMAIN_ID', None)
+        else:
+            os.environ['ROS_DOMAIN_ID'] = old
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -78,9 +78,43 @@ def wait_for_subscribers(pubs: dict, start_delay: float, match_timeout: float,
     return missing
 
 
+class LiveBuildError(RuntimeError):
+    """A build is running in the graph the replay would play into."""
+
+
+#: s to wait for the latched layer plan of a sequencer found in the graph
+LIVE_CHECK_S = 3.0
+
+
+def running_build(node, spin, timeout: float = LIVE_CHECK_S) -> str:
+    """The id of the build running in `node`'s graph (its sequencer's latched layer
+    plan is active, or the arc is on), '' when none: a replay into it would drive a live
+    cell with old data. `spin(dt)` spins the node."""
+    from waam_common import qos
+    from waam_interfaces.msg import ArcState, LayerPlan
+    plans, arcs = [], []
+    node.create_subscription(LayerPlan, 'layer_plan', plans.append, qos.LATCHED)
+    node.create_subscription(ArcState, 'arc_state', arcs.append, qos.LATCHED)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        spin(0.05)
+        if plans or arcs:
+            spin(0.2)       # the other latched topic, matched at about the same time
+            break
+        if time.monotonic() > end - timeout + 0.5 and \
+                not node.count_publishers('layer_plan') and \
+                not node.count_publishers('arc_state'):
+            break           # no sequencer and no cell in this graph
+    if plans and plans[-1].active:
+        return plans[-1].build_id or '(no id)'
+    if arcs and arcs[-1].arc_on:
+        return '(arc on)'
+    return ''
+
+
 def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = False,
            clock: bool = True, start_delay: float = 1.0, log=print,
-           match_timeout: float = 10.0) -> int:
+           match_timeout: float = 10.0, into_live: bool = False) -> int:
     """Play the bag; returns the number of messages published.
 
     Playback starts after `start_delay` s, or later, once every replayed topic has
@@ -100,6 +134,16 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
         raise BagError('bag %s has no topic this installation can replay' % path)
     rclpy.init()
     node = Node('bag_replay')
+    if not into_live:
+        build = running_build(node, lambda dt: rclpy.spin_once(node, timeout_sec=dt))
+        if build:
+            reader.close()
+            node.destroy_node()
+            rclpy.try_shutdown()
+            raise LiveBuildError(
+                'build %s is running in this graph: a replay would drive it with old data '
+                '(pass --into-live to play into it anyway, or run the replay in another '
+                'ROS domain or namespace)' % build)
     pubs = {t: node.create_publisher(cls, out, _qos_of(reader, t))
             for t, (out, cls, _) in plan.items()}
     clock_pub = node.create_publisher(Clock, '/clock', qos.CLOCK) if clock else None
@@ -150,6 +194,9 @@ def add_replay_parser(sub):
     p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
     p.add_argument('--match-timeout', type=float, default=10.0,
                    help='s to wait for a subscriber on every replayed topic before playing')
+    p.add_argument('--into-live', action='store_true',
+                   help='play even though a build is running in the graph (refused '
+                   'without it)')
     p.set_defaults(func=cmd_replay)
     return p
 
@@ -170,7 +217,10 @@ def cmd_replay(args) -> int:
         return 2
     try:
         n = replay(args.bag, args.rate, args.topics, remaps, args.loop, not args.no_clock,
-                   match_timeout=args.match_timeout)
+                   match_timeout=args.match_timeout, into_live=args.into_live)
+    except LiveBuildError as err:
+        print('waam replay: %s' % err, file=sys.stderr)
+        return 1
     except BagError as err:
         print('waam replay: %s' % err, file=sys.stderr)
         return 1
