@@ -94,3 +94,18 @@ def test_rosenthal_plant_heat_builds_up_the_crater_lays_less_and_it_is_seeded():
     hot = p.T_ip
     p.idle(60.0)
     assert p.T_ip < hot
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_beyond_the_wall_ends_every_family_shows_no_wall(seed):
+    """The plant protocol: surface(s) is (0, 0, 0) for s < 0 and s > L (the scanner looks
+    past the end during the run-out; an end cell repeated there read as a tower)."""
+    plant = draw_plant(seed).plant
+    plant.reset(0)
+    plant.start_layer(0, 1)
+    for k in range(100):
+        plant.step(0.02, k * 0.02 * 0.0075, 0.0075, 0.0635, True)
+    plant.end_layer()
+    for s in (-0.002, -1e-6, plant.length + 1e-6, plant.length + 0.018):
+        assert plant.surface(s) == (0.0, 0.0, 0.0), (draw_plant(seed).family, s)
+    assert plant.surface(0.0)[0] > 0.0 and plant.surface(0.005)[1] > 0.0

@@ -244,8 +244,14 @@ class WallMaps:
         return [dict(v) for v in self._volumes]
 
     def surface(self, s: float):
+        """(top, width, previous top) [m] at s; beyond the wall ends (s < 0 or s > L)
+        there is no wall: (0, 0, 0), as the plant protocol says (a scanner looking past
+        the end during the run-out must see the substrate, not the end cell)."""
+        s = float(s)
+        if not (0.0 <= s <= self.length):
+            return 0.0, 0.0, 0.0
         dx = float(self.x[1] - self.x[0])
-        i = int(round(min(max(float(s), 0.0), self.length) / dx))
+        i = int(round(s / dx))
         prev = self._prev[i] if self._open else self.h[i]
         return float(self.h[i]), float(self.w[i]), float(prev)
 
