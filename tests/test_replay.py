@@ -168,7 +168,8 @@ def test_broken_bags_are_refused(tmp_path):
         plan_replay(bag)
 
 
-def test_replay_into_a_graph_with_a_build_running_is_refused_unless_told(tmp_path):
+def test_replay_into_a_graph_with_a_build_running_is_refused_unless_told(tmp_path,
+                                                                        monkeypatch):
     """A sequencer's latched plan says a build runs: the replay refuses to play into it
     (it would drive the live cell with old data) and names the build; --into-live plays."""
     from waam_interfaces.msg import LayerPlan
@@ -181,8 +182,8 @@ def test_replay_into_a_graph_with_a_build_running_is_refused_unless_told(tmp_pat
     node = Node('build_sequencer', context=ctx)
     plan = node.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
     plan.publish(LayerPlan(build_id='live-1', layer=3, active=True))
-    old = os.environ.get('ROS_DOMAIN_ID')
-    os.environ.update(ros_env(domain))
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):   # restored after
+        monkeypatch.setenv(key, ros_env(domain)[key])
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     stop = threading.Event()
@@ -200,9 +201,5 @@ def test_replay_into_a_graph_with_a_build_running_is_refused_unless_told(tmp_pat
     finally:
         stop.set()
         spinner.join(5.0)
-        if old is None:
-            os.environ.pop('ROS_DOMAIN_ID', None)
-        else:
-            os.environ['ROS_DOMAIN_ID'] = old
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -328,10 +328,8 @@ class BagRecorder(Node):
     def _resume(self) -> None:
         """After a write error: a new bag next to the failed one, once its folder exists
         and can be written (checked by creating the bag)."""
-        if self._failed is None:
-            return
-        parent = os.path.dirname(os.path.abspath(self._failed)) or '.'
-        if not (os.path.isdir(parent) and os.access(parent, os.W_OK)):
+        if self._failed is None or not os.path.isdir(os.path.dirname(
+                os.path.abspath(self._failed))):
             return
         n = 2
         while os.path.exists('%s_%d' % (self._failed, n)):

@@ -113,11 +113,9 @@ def test_unreadable_lines_give_invalid_geometry(rig, kind):
     assert all(math.isnan(v) for v in (g.layer_height, g.width, g.total_height))
 
 
-def test_a_burst_of_lines_is_worked_off_in_order_with_none_lost(ros):
-    """Lines queued before the node spins (the simulator publishes a period's 25 lines at
-    once) are taken in bursts by one callback (`burst_limit`): every line is counted once,
-    in order, and each period gives one geometry of all its lines."""
-    from waam_common.take import take_queued
+def _reliable_rig(ros):
+    """The node on a reliable input (a burst is not thinned on the wire): (node, line
+    publisher, received geometry)."""
     node = ros.make(ProfileProcessor, {'use_sim_time': False, 'flush_delay': 0.05,
                                        'reliable_input': True})
     fake = ros.fake()
@@ -125,6 +123,15 @@ def test_a_burst_of_lines_is_worked_off_in_order_with_none_lost(ros):
     fake.create_subscription(BeadGeometry, 'bead_geometry', got.append, qos.CONTROL)
     pub = fake.create_publisher(LineProfile, 'line_profile', qos.RELIABLE_SENSOR)
     assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    return node, pub, got
+
+
+def test_a_burst_of_lines_is_worked_off_in_order_with_none_lost(ros):
+    """Lines queued before the node spins (the simulator publishes a period's 25 lines at
+    once) are taken in bursts by one callback (`burst_limit`): every line is counted once,
+    in order, and each period gives one geometry of all its lines."""
+    from waam_common.take import take_queued
+    node, pub, got = _reliable_rig(ros)
     rounds = []
     on_lines = node._sub.callback
     node._sub.callback = lambda msg: (rounds.append(1), on_lines(msg))
@@ -143,13 +150,7 @@ def test_a_burst_of_lines_is_worked_off_in_order_with_none_lost(ros):
 def test_a_line_stamped_far_ahead_of_the_clock_is_dropped_and_the_layer_goes_on(ros):
     """One line stamped 1000 s ahead must not become the reference that every later line
     of the layer is older than."""
-    node = ros.make(ProfileProcessor, {'use_sim_time': False, 'flush_delay': 0.05,
-                                       'reliable_input': True})
-    fake = ros.fake()
-    got = []
-    fake.create_subscription(BeadGeometry, 'bead_geometry', got.append, qos.CONTROL)
-    pub = fake.create_publisher(LineProfile, 'line_profile', qos.RELIABLE_SENSOR)
-    assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    node, pub, got = _reliable_rig(ros)
     rng = np.random.default_rng(5)
     lines = [_line(i * 0.004, 0, 0.001 * i, 0.0020, 0.0050, 0.0, rng) for i in range(50)]
     lines.insert(10, _line(1000.0, 0, 0.010, 0.0020, 0.0050, 0.0, rng))

@@ -20,10 +20,11 @@ ROS.
 """
 import math
 
+# the ranges of the data a model learns from (the CSV format's): one definition
+from waam_model.core.dataset import DH_LIMIT, WIDTH_MAX
+
 __all__ = ['DH_LIMIT', 'WIDTH_MAX', 'HEIGHT_MAX', 'MIN_SPACING_S', 'geometry_problem']
 
-DH_LIMIT = 0.02        # m, largest |layer height| a measurement may give
-WIDTH_MAX = 0.05       # m, widest bead
 HEIGHT_MAX = 2.0       # m, tallest wall
 S_MARGIN = 0.05        # m, how far beyond the path ends a measurement may lie
 MIN_SPACING_S = 0.05   # s, closest two measurements may be stamped (half a control period)
