@@ -356,8 +356,8 @@ def test_connection_dropped_arc_off_reconnects_and_writes_the_safe_image_first(r
     cell = Cell(ros, fake)
     assert cell.ready() and cell.arc(True).success
     cell.command(0.06, 0.3)
-    n_before = len(fake.writes())
-    fake.drop_connections()
+    fake.drop_connections()                                  # returns once closed:
+    n_before = len(fake.writes())                            # later writes are the new link's
     assert cell.off_with('power source link: connection lost')
     assert cell.errors('power source link: connection lost', SLACK_S)
     assert cell.ready(5.0)                                   # connected again
