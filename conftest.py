@@ -15,6 +15,14 @@ def next_domain_id() -> int:
     return 1 + (_BASE + next(_COUNTER)) % 100
 
 
+@pytest.fixture(scope='session')
+def baseline_build(tmp_path_factory):
+    """A 2-layer constant-input build through the graph (tests/test_graph_build.run_build:
+    dwell 5 s, the shipped parameters), run once for every test that reads it."""
+    from test_graph_build import run_build
+    return run_build(tmp_path_factory.mktemp('graph'), 'baseline')
+
+
 @pytest.fixture
 def domain_id():
     return next_domain_id()

@@ -287,3 +287,34 @@ def test_recorder_on_a_full_disk_keeps_what_it_wrote_readable(tmp_path):
     assert len(got) > 100
     periods = [m.period for m in got]
     assert periods == sorted(periods) and set(periods) <= {m.period for m in sent}
+
+
+def test_recorder_status_counts_the_layer_records_it_received(tmp_path):
+    """`recorder_status` counts the layer records: what `waam build` waits for before it
+    stops the graph (waam_tools.build_client.RecorderStatus)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from waam_interfaces.msg import LayerRecord
+    from waam_tools.build_client import RecorderStatus, _spin_until
+    domain = next_domain_id()
+    bag = str(tmp_path / 'bag')
+    rec = _recorder(bag, domain, str(tmp_path / 'rec.log'))
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = Node('record_source', context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        spin = lambda: ex.spin_once(timeout_sec=0.05)  # noqa: E731
+        status = RecorderStatus(node)
+        pub = node.create_publisher(LayerRecord, 'layer_record', qos.RECORD)
+        assert _spin_until(node, lambda: pub.get_subscription_count() > 0, 20.0, spin)
+        assert _spin_until(node, lambda: 'layer_records' in status.state, 20.0, spin)
+        assert status.layer_records() == 0
+        for layer in range(3):
+            pub.publish(LayerRecord(build_id='b1', s=[0.01 * layer]))
+        assert _spin_until(node, lambda: status.layer_records() == 3, 20.0, spin), status.state
+        status.close()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert rec.interrupt() == 0, rec.output()
+    assert [list(r.s) for r in _read(bag)['/layer_record']] == [[0.0], [0.01], [0.02]]

@@ -1,4 +1,4 @@
-"""A 3-layer baseline build through the Fronius driver and its Modbus fake
+"""A 2-layer baseline build through the Fronius driver and its Modbus fake
 (`waam build --power-source fronius`: controller -> process_command -> driver -> Modbus TCP
 -> the fake's feeder -> its actual feed -> the plant) completes with safe commands, and its
 layers have the geometry of the same build with the simulated feeder.
@@ -17,7 +17,7 @@ the thermal field, at the micrometre level. So:
   seen: 0.7 % at most);
 - height SD and width SD within 0.1 mm, and above 0: the start narrowing is a large part
   of a first layer's width SD (0.16 mm), so a relative bound would measure the feeder's lag
-  (seen: 0.06 mm at most, layer 0's width SD; layers 1-2 within 0.03 mm);
+  (seen: 0.06 mm at most, layer 0's width SD; layer 1 within 0.03 mm);
 - mid-wall (35 mm from both ends) every period's dh and width within 20 um (1 % of dh;
   seen: 6 um at most).
 """
@@ -29,20 +29,16 @@ from test_graph_build import check_commands, read_bag, run_build
 pytest.importorskip('pymodbus')
 pytestmark = pytest.mark.slow
 
-LAYERS = 3
+LAYERS = 2                # the layers of conftest's baseline_build
 MID_EXCLUSION = 0.035     # m from each end of the 0.11 m wall
 MEAN_RTOL, SD_ATOL, MID_ATOL = 0.015, 1e-4, 2e-5
 
 
 @pytest.fixture(scope='module')
-def builds(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('fronius_graph')
-    for name in ('sim', 'fronius'):
-        (tmp / name).mkdir()
-    sim = run_build(tmp / 'sim', 'baseline', layers=LAYERS)
-    fronius = run_build(tmp / 'fronius', 'baseline', layers=LAYERS,
+def builds(tmp_path_factory, baseline_build):
+    fronius = run_build(tmp_path_factory.mktemp('fronius_graph'), 'baseline', layers=LAYERS,
                         extra=('--power-source', 'fronius'))
-    return sim, fronius
+    return baseline_build, fronius
 
 
 def _geometry(topics, layer):

@@ -59,9 +59,9 @@ def check_commands(topics, strategy):
     return by_layer
 
 
-@pytest.fixture(scope='module')
-def baseline(tmp_path_factory):
-    return run_build(tmp_path_factory.mktemp('graph'), 'baseline')
+@pytest.fixture
+def baseline(baseline_build):
+    return baseline_build
 
 
 def test_baseline_build_completes_and_prints_table(baseline):

@@ -10,6 +10,8 @@ It publishes, latched on `recorder_status`, which topics it records and for each
 of the publishers in the graph its subscription has matched (`matched/known`): a build
 should start only once the control-path topics are all matched, or their first messages
 are published before the middleware connects them to the recorder and are not in the bag.
+Its value `layer_records` counts the layer records received: a client that stops the graph
+after a build waits for its last layer record to be counted.
 """
 import importlib
 import os
@@ -32,6 +34,7 @@ from waam_interfaces.msg import LayerPlan
 from waam_controller.bags.writer import BagWriter, STORAGES
 
 SKIP = ('/rosout', '/parameter_events')
+RECORDS_KEY = 'layer_records'   # recorder_status value: layer records received
 # at shutdown, the recorder stops once no message has come for this long (s)
 QUIET_S = 0.3
 #: s, longest the recorder goes on taking messages after a stop signal: long enough for a
@@ -118,6 +121,7 @@ class BagRecorder(Node):
         self.lost_after_error = 0
         self.skipped = set()
         self._status = None
+        self.layer_records = 0      # layer records received (published on recorder_status)
         self._last_write = time.monotonic()
         self._status_pub = self.create_publisher(DiagnosticStatus, 'recorder_status',
                                                  qos.LATCHED)
@@ -249,7 +253,7 @@ class BagRecorder(Node):
 
     def _publish_status(self) -> None:
         values = sorted(self.matched().items())
-        key = tuple(values)
+        key = (tuple(values), self.layer_records)
         if key == self._status:
             return
         self._status = key
@@ -257,6 +261,7 @@ class BagRecorder(Node):
                               hardware_id=self.bags[-1] if self.bags else '',
                               message='recording %d topics' % len(values))
         st.values = [KeyValue(key=self._relative(t), value='%d/%d' % mk) for t, mk in values]
+        st.values.append(KeyValue(key=RECORDS_KEY, value=str(self.layer_records)))
         self._status_pub.publish(st)
 
     def _qos_for(self, topic: str) -> QoSProfile:
@@ -283,6 +288,10 @@ class BagRecorder(Node):
 
     def _write(self, topic: str, type_name: str, data: bytes, latched: bool) -> None:
         self._last_write = time.monotonic()
+        if self._relative(topic) == '/layer_record':
+            # a client that ends the graph after a build waits for its last record here
+            self.layer_records += 1
+            self._publish_status()
         if latched and self._relative(topic) in self._repeat:
             self._latched[topic] = (type_name, data)
         if self._previous is not None and not latched and topic in self._stamped:

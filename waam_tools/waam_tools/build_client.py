@@ -34,9 +34,12 @@ def run_build_goal(args, goals=None):
         if not client.wait_for_server(timeout_sec=args.startup_timeout):
             print('build_part action server not available', file=sys.stderr)
             return None
-        if getattr(args, 'bag', None) is not None and not wait_recorder(node, 30.0):
+        recording = getattr(args, 'bag', None) is not None
+        status = RecorderStatus(node) if recording else None
+        if recording and not wait_recorder(node, 30.0, status=status):
             print('bag_recorder did not subscribe to the graph in time', file=sys.stderr)
             return None
+        base = status.layer_records() if recording else 0
         single = goals is None
         if single:
             goals = [BuildPart.Goal(build_id=args.build_id or '', strategy=args.strategy,
@@ -47,62 +50,94 @@ def run_build_goal(args, goals=None):
             if r is None:
                 return None
             results.append(r)
-        if getattr(args, 'bag', None) is not None:
-            time.sleep(2.0)  # the last layer record is on its way to the recorder
+        if recording:
+            # the last layer record is on its way to the recorder: the graph is stopped
+            # once the recorder has counted it (or after RECORDS_WAIT_S)
+            n = base + sum(r['layers_done'] for r in results)
+            if not _spin_until(node, lambda: status.layer_records() >= n, RECORDS_WAIT_S):
+                print('bag_recorder counted %d of the %d layer records after %.0f s'
+                      % (status.layer_records() - base, n - base, RECORDS_WAIT_S),
+                      file=sys.stderr)
         return results[0] if single else results
     finally:
+        if status is not None:
+            status.close()
         node.destroy_node()
         rclpy.try_shutdown()
 
 
 SETTLE_S = 1.0
+RECORDS_WAIT_S = 5.0      # s, longest wait for the recorder to count the last layer record
 RECORDED = ('/process_command', '/wire_feed_state', '/control_step', '/bead_geometry',
             '/line_profile', '/torch_state', '/prediction')
 
 
-def wait_recorder(node, timeout: float, spin_once=None) -> bool:
-    """Block until the recorder has matched every publisher of the control-path topics.
+class RecorderStatus:
+    """The recorder's latched `recorder_status`, as last received while `node` is spun."""
 
-    The recorder says so on its latched `recorder_status` (matched/known per topic); the
-    graph alone cannot tell whether the middleware has connected a publisher to it yet.
-    `spin_once()` spins the executor `node` is in (default: rclpy.spin_once(node)).
-    """
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
-    from waam_common import qos
-    state = {}
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from waam_common import qos
+        self.node, self.state = node, {}
+        self.sub = node.create_subscription(DiagnosticStatus, 'recorder_status', self._on,
+                                            qos.LATCHED)
 
-    def on_status(msg):
-        state.update({kv.key: kv.value for kv in msg.values})
-    sub = node.create_subscription(DiagnosticStatus, 'recorder_status', on_status,
-                                   qos.LATCHED)
+    def _on(self, msg) -> None:
+        self.state = {kv.key: kv.value for kv in msg.values}
 
-    def ready():
+    def matched_all(self) -> bool:
+        """Every control-path topic has a publisher and the recorder matched them all."""
         for topic in RECORDED:
-            matched, _, known = state.get(topic, '0/0').partition('/')
-            if int(known or 0) < 1 or int(matched) < int(known):
+            matched, _, known = self.state.get(topic, '0/0').partition('/')
+            if not (matched.isdigit() and known.isdigit()):
+                return False
+            if int(known) < 1 or int(matched) < int(known):
                 return False
         return True
-    def spin():
+
+    def layer_records(self) -> int:
+        from waam_controller.bag_recorder import RECORDS_KEY
+        value = self.state.get(RECORDS_KEY, '0')
+        return int(value) if value.isdigit() else 0
+
+    def close(self) -> None:
+        self.node.destroy_subscription(self.sub)
+
+
+def _spin_until(node, predicate, timeout: float, spin_once=None) -> bool:
+    import rclpy
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() >= end:
+            return False
         if spin_once is None:
             rclpy.spin_once(node, timeout_sec=0.1)
         else:
             spin_once()
-    end = time.monotonic() + timeout
+    return True
+
+
+def wait_recorder(node, timeout: float, spin_once=None, status=None) -> bool:
+    """Block until the recorder has matched every publisher of the control-path topics.
+
+    The recorder says so on its latched `recorder_status` (matched/known per topic); the
+    graph alone cannot tell whether the middleware has connected a publisher to it yet.
+    `spin_once()` spins the executor `node` is in (default: rclpy.spin_once(node));
+    `status` a RecorderStatus to use (default: one of its own, for the wait).
+    """
+    own = status is None
+    status = RecorderStatus(node) if own else status
     try:
-        while time.monotonic() < end:
-            spin()
-            if ready():
-                # The recorder sees its side of each match; the publisher's side (which
-                # decides whether it sends) completes moments later and cannot be seen
-                # from here: give it a second.
-                settle = time.monotonic() + SETTLE_S
-                while time.monotonic() < settle:
-                    spin()
-                return True
-        return False
+        if not _spin_until(node, status.matched_all, timeout, spin_once):
+            return False
+        # The recorder sees its side of each match; the publisher's side (which decides
+        # whether it sends) completes moments later and cannot be seen from here: give it
+        # a second.
+        _spin_until(node, lambda: False, SETTLE_S, spin_once)
+        return True
     finally:
-        node.destroy_subscription(sub)
+        if own:
+            status.close()
 
 
 def _one_goal(node, client, goal, args):
