@@ -112,6 +112,9 @@ def running_build(node, spin, timeout: float = LIVE_CHECK_S) -> str:
     return ''
 
 
+ACK_TIMEOUT_S = 5.0   # s, longest wait for the subscribers to acknowledge the last messages
+
+
 def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = False,
            clock: bool = True, start_delay: float = 1.0, log=print,
            match_timeout: float = 10.0, into_live: bool = False) -> int:
@@ -167,6 +170,13 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
                 sent += 1
             if not loop:
                 break
+        # a reliable sample not yet acknowledged when its publisher goes is lost: the
+        # last messages of the bag would be
+        from rclpy.duration import Duration
+        for pub in pubs.values():
+            if not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S)):
+                log('replay: %s: not every subscriber acknowledged the last messages '
+                    'within %.0f s' % (pub.topic_name, ACK_TIMEOUT_S))
     except KeyboardInterrupt:
         pass
     finally:
