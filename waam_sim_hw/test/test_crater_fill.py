@@ -17,6 +17,8 @@ cap on the layer below, A = w dh + 2/3 c (w^2 - w_below^2): a mound wider than t
 below turns much of its gain into overhang, so there only a twentieth is asked (the
 panel's widest caps and craters give about a tenth).
 """
+import math
+
 import numpy as np
 import pytest
 
@@ -167,3 +169,38 @@ def test_a_hold_with_the_arc_off_or_shorter_than_the_pool_swell_lays_nothing(fam
         assert vol['deposited_m3'] == vol0['deposited_m3'] and _closes(vol)
         if not arc:
             assert vol == vol0
+
+
+def _start(make, direction, accel):
+    """One layer from rest at `accel` m/s^2 (inf: at the travel speed from the first
+    step), 250 Hz steps: (layer dh, layer w, distance of each grid point from the start)."""
+    plant = make()
+    plant.reset(0)
+    plant.start_layer(0, direction)
+    dt, v = 0.004, 0.0
+    s = 0.0 if direction > 0 else plant.length
+    end = plant.length - s
+    while (end - s) * direction > 0.0:
+        v = min(V_T, v + accel * dt)
+        plant.step(dt, s, v, V_W, True)
+        s = min(max(s + direction * v * dt, 0.0), plant.length)
+    plant.end_layer()
+    x = plant.height_map()[0]
+    start = x[0] if direction > 0 else x[-1]
+    return plant.layer_height_maps()[0], plant.layer_width_maps()[0], np.abs(x - start)
+
+
+@pytest.mark.parametrize('family', sorted(FAMILIES))
+@pytest.mark.parametrize('direction', [1, -1])
+def test_a_robot_accelerating_from_rest_lays_no_tower_at_the_start_point(family, direction):
+    """cell_sim's robot leaves the start point at a fraction of the travel speed (here
+    0.05 m/s^2: 0.15 s to it): the point it starts from must not take the bead of
+    cross-section melt / speed of that first step (a tower one grid point wide at the
+    area cap), but about what a start at the travel speed lays over its first 2 mm (a
+    plant's own start hump included)."""
+    dh, w, d = _start(FAMILIES[family], direction, 0.05)
+    dh_v, w_v, _ = _start(FAMILIES[family], direction, math.inf)
+    first = d < 0.002
+    start = int(np.argmin(d))
+    assert dh[start] <= 1.25 * float(np.max(dh_v[first])), (dh[start], dh_v[first])
+    assert w[start] <= 1.25 * float(np.max(w_v[first])), (w[start], w_v[first])

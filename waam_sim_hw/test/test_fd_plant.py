@@ -51,8 +51,8 @@ def test_the_crater_lays_less_and_a_moving_arc_start_lays_less_at_first():
     for k in range(100):
         plant.step(0.02, 0.0075 * 0.02 * k, 0.0075, 0.0635, True)
     plant.end_layer()
-    dh = plant.layer_height_maps()[0]
-    assert np.mean(dh[s < 0.0005]) < 0.8 * np.mean(dh[(s > 0.008) & (s < 0.014)])
+    area = plant.layer_area_maps()[0]          # the deposit (a cold start is also narrower)
+    assert np.mean(area[s < 0.0015]) < 0.8 * np.mean(area[(s > 0.008) & (s < 0.014)])
 
 
 def test_seeded_and_nothing_builds_at_rest():

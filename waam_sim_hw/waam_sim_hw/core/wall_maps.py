@@ -1,7 +1,9 @@
 """The height and width maps of a thin wall on a grid along the path, shared by the plants
 that lay their bead point by point (`fd_plant`, `rosenthal_plant`): the bead is laid on
-every grid point the torch passed since the last step, a point the torch skipped takes
-what was laid beside it when the layer ends, and the protocol's map and surface queries.
+every grid point the torch passed since the last step (the point an arc starts from with
+the first step that passes a grid point: the torch leaves it at any speed), a point the
+torch skipped takes what was laid beside it when the layer ends, and the protocol's map
+and surface queries.
 
 Also shared, by every plant (`plant` too): the mound a torch at rest lays
 (`mound_shares`), and for the point-wise plants the mound itself (`WallMaps._rest_melt`)
@@ -86,6 +88,7 @@ class WallMaps:
         self._volumes = []
         self._open = False
         self._last_s = None
+        self._start_i = None
         self._rest = None
         self._t_rest = 0.0
         dx = float(self.x[1] - self.x[0])
@@ -100,6 +103,7 @@ class WallMaps:
         self._am = np.zeros(self.x.size)            # mound cross-section laid [m^2]
         self._ledger = dict.fromkeys(_LEDGER, 0.0)
         self._last_s = None
+        self._start_i = None
         self._rest = None
         self._t_rest = 0.0
         self._open = True
@@ -112,14 +116,25 @@ class WallMaps:
         of the start deposit in it, `overflow` what a cap cut off; the rest of melted +
         ignition - overflow - area is the crater's (run-off)."""
         tol = 1e-9
+        self._rest = None
+        self._t_rest = 0.0
         if self._last_s is None:
-            idx = np.array([min(i, self.x.size - 1)])
-        elif s >= self._last_s:
+            # The first step of an arc on the move: the torch only leaves its start point,
+            # at any fraction of the travel speed (a robot accelerating from rest), and a
+            # bead of cross-section melt / speed laid there from it would be a tower one
+            # grid point wide (the area cap, twice the layer height, at every start end).
+            # The start point is laid with the bead of the first step that passes a grid
+            # point, as every other point is.
+            self._start_i = min(i, self.x.size - 1)
+            self._last_s = s
+            return
+        if s >= self._last_s:
             idx = np.nonzero((self.x > self._last_s + tol) & (self.x <= s + tol))[0]
         else:
             idx = np.nonzero((self.x < self._last_s - tol) & (self.x >= s - tol))[0]
-        self._rest = None
-        self._t_rest = 0.0
+        if idx.size and self._start_i is not None:
+            idx = np.union1d(idx, [self._start_i])
+            self._start_i = None
         if idx.size:
             c = self._cell[idx]
             led = self._ledger
