@@ -222,7 +222,7 @@ def test_feeder_rejecting_commands(tmp_path):
 class GraphRun:
     """The graph of `waam build`, driven by an action client in this process."""
 
-    def __init__(self, tmp_path):
+    def __init__(self, tmp_path, extra=None):
         self.domain = next_domain_id()
         run = str(tmp_path / 'run')
         self.bag = os.path.join(run, 'bag')
@@ -232,6 +232,8 @@ class GraphRun:
                      'bag_recorder': {'bag_path': self.bag},
                      'model_adapter': {'version_dir': os.path.join(run, 'models')},
                      'build_sequencer': {'state_file': os.path.join(run, 'state.json')}}
+        for node, values in (extra or {}).items():
+            overrides.setdefault(node, {}).update(values)
         self.graph = Graph(default_graph(record=True), os.path.join(run, 'logs'),
                            ros_env(self.domain), overrides=overrides)
         self.graph.start()
@@ -282,11 +284,16 @@ class GraphRun:
         return result, arcs
 
     def close(self):
+        """Stop the client and the graph (once; the fixture calls it again)."""
+        if self.node is None:
+            return self.codes
         self.node.destroy_node()
+        self.node = None
         rclpy.try_shutdown(context=self.ctx)
         # 15 s for every node to exit on SIGINT: in the full suite on 2 cores the restarted
         # sequencer once took longer than the default 5 s and was killed (-9)
-        return self.graph.stop(timeout=15.0)
+        self.codes = self.graph.stop(timeout=15.0)
+        return self.codes
 
 
 @pytest.fixture
@@ -408,6 +415,58 @@ def test_sequencer_stopped_mid_layer_turns_the_arc_off_and_aborts_the_goal(graph
     assert not r.result.success and 'shutdown' in r.result.message, r.result.message
     assert g.spin_until(lambda: arcs and not arcs[-1].arc_on, 15.0), 'the arc stayed on'
     assert proc.wait(15.0) == 0, g.graph.read_log('build_sequencer')[-3000:]
+
+
+def test_a_flood_of_bead_geometry_from_a_second_publisher_stops_the_build(graph_run):
+    """An intruder floods bead_geometry mid-layer with valid-looking, absurd geometry (dh
+    0.5 m, w 0.3 m, thousands per second): the sequencer turns the arc off naming the
+    publishers and aborts the goal with that reason; the commands stayed in bounds."""
+    from waam_common import qos
+    from waam_interfaces.msg import BeadGeometry
+    g = graph_run
+    result, arcs = g.print_layer0('flood')
+    intruder = g.node.create_publisher(BeadGeometry, 'bead_geometry', qos.CONTROL)
+    t0 = time.monotonic()
+    sent = 0
+    while not (arcs and not arcs[-1].arc_on) and time.monotonic() - t0 < 30.0:
+        for _ in range(50):
+            m = BeadGeometry(layer=0, valid=True, layer_height=0.5, width=0.3,
+                             total_height=0.5, s=0.05, n_profiles=25)
+            m.header.stamp.sec = 1000 + sent
+            intruder.publish(m)
+            sent += 1
+        g.ex.spin_once(timeout_sec=0.005)
+    assert arcs and not arcs[-1].arc_on, 'the arc stayed on'
+    assert g.spin_until(result.done, 60.0), 'the goal got no result'
+    r = result.result()
+    assert r.status == 6, r.status          # GoalStatus.STATUS_ABORTED
+    assert 'more than one publisher on bead_geometry' in r.result.message, r.result.message
+    assert 'fault_client' in r.result.message, r.result.message
+    g.node.destroy_publisher(intruder)
+    print('goal aborted %.2f s after the flood began (%d sent)' % (time.monotonic() - t0,
+                                                                  sent))
+    g.close()
+    check_commands(read_bag(g.bag), 'baseline')
+
+
+def test_a_recorder_write_error_stops_the_build_when_told(tmp_path):
+    """With stop_on_recorder_error, the bag folder removed mid-layer: the recorder reports
+    the write error (and stays up), the sequencer turns the arc off and aborts the goal
+    with it."""
+    import shutil
+    g = GraphRun(tmp_path, {'build_sequencer': {'stop_on_recorder_error': True}})
+    try:
+        result, arcs = g.print_layer0('disk')
+        shutil.rmtree(g.bag)
+        assert g.spin_until(result.done, 60.0), 'the goal got no result'
+        r = result.result()
+        assert r.status == 6, r.status          # GoalStatus.STATUS_ABORTED
+        assert 'bag recorder: bag %s: write failed' % g.bag in r.result.message, \
+            r.result.message
+        assert g.spin_until(lambda: arcs and not arcs[-1].arc_on, 15.0), 'the arc stayed on'
+        assert g.graph.failed() == {}, g.graph.failed()      # the recorder is still up
+    finally:
+        g.close()
 
 
 def test_a_second_publisher_on_process_command_stops_the_build_with_the_reason(graph_run):

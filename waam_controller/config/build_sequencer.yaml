@@ -19,3 +19,4 @@
     finetune_layers: 2  # layers the fine-tuning uses
     state_file: ''  # JSON file where the build state is kept after every layer; a restarted sequencer given the same build_id resumes from it ("": off)
     control_rate: 10.0  # Hz, control periods per second (layer starts on a period boundary)
+    stop_on_recorder_error: false  # abort the build when the bag recorder reports a write error (false: the build goes on, the recorder resumes in a new bag)

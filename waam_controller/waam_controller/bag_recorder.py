@@ -117,6 +117,7 @@ class BagRecorder(Node):
         self._latched = {}          # topic -> (type, last message) to repeat in a new bag
         self._build = None
         self._failed = None         # path of a bag that could not be written
+        self._failure = ''          # what went wrong with it
         self.write_errors = 0
         self.lost_after_error = 0
         self.skipped = set()
@@ -253,13 +254,17 @@ class BagRecorder(Node):
 
     def _publish_status(self) -> None:
         values = sorted(self.matched().items())
-        key = (tuple(values), self.layer_records)
+        failed = self._failed is not None     # ERROR until it records again
+        key = (tuple(values), self.layer_records, failed)
         if key == self._status:
             return
         self._status = key
-        st = DiagnosticStatus(level=DiagnosticStatus.OK, name='bag_recorder',
-                              hardware_id=self.bags[-1] if self.bags else '',
-                              message='recording %d topics' % len(values))
+        st = DiagnosticStatus(level=DiagnosticStatus.ERROR if failed else DiagnosticStatus.OK,
+                              name='bag_recorder',
+                              hardware_id=self._failed if failed else (
+                                  self.bags[-1] if self.bags else ''),
+                              message=self._failure if failed else
+                              'recording %d topics' % len(values))
         st.values = [KeyValue(key=self._relative(t), value='%d/%d' % mk) for t, mk in values]
         st.values.append(KeyValue(key=RECORDS_KEY, value=str(self.layer_records)))
         self._status_pub.publish(st)
@@ -329,10 +334,8 @@ class BagRecorder(Node):
         message = 'bag %s: write failed (%s: %s); %s; recording stops until its folder can ' \
                   'be written again' % (writer.path, type(err).__name__, err, kept)
         self.get_logger().error(message)
-        self._status = None
-        st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name='bag_recorder',
-                              hardware_id=writer.path, message=message)
-        self._status_pub.publish(st)
+        self._failure = message
+        self._publish_status()
 
     def _resume(self) -> None:
         """After a write error: a new bag next to the failed one, once its folder exists

@@ -21,6 +21,7 @@ import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 from rclpy.task import Future
+from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import SetBool
 from waam_common import qos
@@ -76,7 +77,14 @@ PARAMS = [
           'restarted sequencer given the same build_id resumes from it ("": off)'),
     Param('control_rate', 10.0, 'Hz, control periods per second (layer starts on a '
           'period boundary)', 1.0, 100.0),
+    Param('stop_on_recorder_error', False, 'abort the build when the bag recorder reports '
+          'a write error (false: the build goes on, the recorder resumes in a new bag)'),
 ]
+
+#: s (wall), how often the publishers of bead_geometry are counted while geometry arrives
+INTRUDER_CHECK_S = 0.1
+#: the measurement path: each topic has one publisher (the scanner, the profile processor)
+MEASUREMENT_TOPICS = ('bead_geometry', 'line_profile')
 
 
 def check_goal(goal, ranges, defaults: Optional[dict] = None) -> Optional[str]:
@@ -156,6 +164,12 @@ class BuildSequencer(Node):
                                (Temperature, 'temperature_proxy', self._on_temp)):
             self.create_subscription(cls, topic, cb, qos.CONTROL_RECORD)
         self.create_subscription(ModelInfo, 'active_model', self._on_model, qos.LATCHED)
+        self.create_subscription(DiagnosticStatus, 'recorder_status', self._on_recorder,
+                                 qos.LATCHED)
+        self._intruder = None       # a second geometry publisher, named
+        self._recorder_error = None
+        self._intruder_checked = 0.0
+        self.foreign_geometry_publishers = 0
         self._arc_client = self.create_client(SetBool, 'arc_enable')
         self._tune_client = self.create_client(FineTune, 'fine_tune')
         self._pause_client = self.create_client(SetBool, 'pause_simulation')
@@ -207,7 +221,37 @@ class BuildSequencer(Node):
     def _on_model(self, msg):
         self.active_model = msg
 
+    def _on_recorder(self, msg):
+        # latched: the recorder's state now (ERROR until it records again)
+        self._recorder_error = msg.message if msg.level == DiagnosticStatus.ERROR else None
+
+    def _layer_stop(self) -> Optional[str]:
+        """Why the running layer must stop (None: it need not)."""
+        if self._intruder is not None:
+            return self._intruder
+        if self.p['stop_on_recorder_error'] and self._recorder_error is not None:
+            return 'bag recorder: %s' % self._recorder_error
+        return None
+
+    def _check_geometry_publishers(self) -> None:
+        """One measurement source: a second node publishing on bead_geometry or on
+        line_profile (a replay, a stray processor or scanner, an intruder) stops the layer
+        with the reason."""
+        now = time.monotonic()
+        if now - self._intruder_checked < INTRUDER_CHECK_S or self._intruder is not None:
+            return
+        self._intruder_checked = now
+        for topic in MEASUREMENT_TOPICS:
+            if self.count_publishers(topic) > 1:
+                self.foreign_geometry_publishers += 1
+                names = sorted(self._nodes_on(topic, publishers=True))
+                self._intruder = 'more than one publisher on %s (%s)' % (topic,
+                                                                         ', '.join(names))
+                return
+
     def _on_geometry(self, msg):
+        if self._recording:
+            self._check_geometry_publishers()
         if self._recording and msg.layer == self._layer:
             why = geometry_problem(msg.valid, msg.layer_height, msg.width, msg.total_height,
                                    msg.s, to_ns(msg.header.stamp), self._geometry_ns,
@@ -406,6 +450,7 @@ class BuildSequencer(Node):
                 self._geometry, self._steps, self._applied, self._temps = [], {}, {}, []
                 self._geometry_ns = -1
             self._end_stamp = None
+            self._intruder = None
             self._recording = True
             self._plan_pub.publish(plan)
             start = 0.0 if direction > 0 else length
@@ -416,6 +461,9 @@ class BuildSequencer(Node):
                                          goal_handle)
             if self._stopping:
                 return self._abort(goal_handle, result, stats, i, self._stopping)
+            if self._layer_stop() is not None:
+                return self._abort(goal_handle, result, stats, i,
+                                   'layer %d: %s' % (i, self._layer_stop()))
             answer = self._arc(True) if ready else None
             if answer is None or not answer.success:
                 why = ('torch did not reach the layer start' if not ready else
@@ -423,14 +471,18 @@ class BuildSequencer(Node):
                 return self._abort(goal_handle, result, stats, i, 'arc on refused: ' + why)
             t_on = self.now()
             # Printing: until the arc is off and the run-out has ended.
-            done = self._wait(lambda: self.arc is not None and not self.arc.arc_on
-                              and (self._cut_short() or (
-                                  self.torch is not None and self.torch.at_path_end
-                                  and not self.torch.moving)) and self.now() > t_on,
-                              p['layer_timeout'], goal_handle)
+            done = self._wait(lambda: self._layer_stop() is not None or (
+                self.arc is not None and not self.arc.arc_on
+                and (self._cut_short() or (
+                    self.torch is not None and self.torch.at_path_end
+                    and not self.torch.moving)) and self.now() > t_on),
+                p['layer_timeout'], goal_handle)
             self._arc(False)
             if self._stopping:
                 return self._abort(goal_handle, result, stats, i, self._stopping)
+            if self._layer_stop() is not None:
+                return self._abort(goal_handle, result, stats, i,
+                                   'layer %d: %s' % (i, self._layer_stop()))
             if done and self._cut_short():
                 return self._abort(goal_handle, result, stats, i,
                                    'layer %d: arc off before the path end (%s)'
