@@ -81,7 +81,8 @@ PARAMS = [
           'a write error (false: the build goes on, the recorder resumes in a new bag)'),
 ]
 
-#: s (wall), how often the publishers of bead_geometry are counted while geometry arrives
+#: s (wall), how often the publishers of the measurement topics are counted while geometry
+#: arrives
 INTRUDER_CHECK_S = 0.1
 #: the measurement path: each topic has one publisher (the scanner, the profile processor)
 MEASUREMENT_TOPICS = ('bead_geometry', 'line_profile')
@@ -166,7 +167,7 @@ class BuildSequencer(Node):
         self.create_subscription(ModelInfo, 'active_model', self._on_model, qos.LATCHED)
         self.create_subscription(DiagnosticStatus, 'recorder_status', self._on_recorder,
                                  qos.LATCHED)
-        self._intruder = None       # a second geometry publisher, named
+        self._intruder = None       # a second publisher on a measurement topic, named
         self._recorder_error = None
         self._intruder_checked = 0.0
         self.foreign_geometry_publishers = 0

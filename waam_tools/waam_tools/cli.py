@@ -147,10 +147,12 @@ def cmd_build(args) -> int:
     env = _domain_env(args)
     run_dir = _run_dir(args, 'build')
     graph = _start_graph(args, run_dir, env)
+    result = None
     try:
         result = run_build_goal(args)
     finally:
-        codes = graph.stop()
+        # with the goal's result in hand no build runs: the sequencer need not go first
+        codes = graph.stop(build_ended=result is not None)
     if result is None:
         return 1
     layers = result['layers']
@@ -181,10 +183,12 @@ def run_recorded(args, run_dir: str, bags: str, goals):
     env = _domain_env(args)
     args.bag, args.split_bags = bags, True
     graph = _start_graph(args, run_dir, env)
+    results = None
     try:
-        return run_build_goal(args, goals)
+        results = run_build_goal(args, goals)
+        return results
     finally:
-        graph.stop()
+        graph.stop(build_ended=results is not None)
 
 
 def cmd_campaign(args) -> int:

@@ -407,16 +407,17 @@ class Graph:
         return {n: p.returncode for n, p in self.procs.items()
                 if p.poll() is not None and p.returncode != 0}
 
-    def stop(self, timeout: float = 5.0) -> Dict[str, int]:
+    def stop(self, timeout: float = 5.0, build_ended: bool = False) -> Dict[str, int]:
         """SIGINT every process, wait, SIGKILL what is left; return the exit statuses.
 
         In three steps: the sequencer first, alone (SEQUENCER_STOP_S): a running build turns
         the arc off and its goal ends with the reason while the cell is still there to
         answer; then the other nodes (`timeout`); the recorder last, once the others have
         ended, so that what they published before the stop is in its queues and goes into
-        the bag."""
+        the bag. With `build_ended` (the caller has the result of every goal it sent: no
+        build runs) the sequencer stops with the other nodes."""
         last = [RECORDER.name] if RECORDER.name in self.procs else []
-        head = [SEQUENCER] if SEQUENCER in self.procs else []
+        head = [SEQUENCER] if SEQUENCER in self.procs and not build_ended else []
         middle = [n for n in self.procs if n not in last and n not in head]
         end = time.monotonic()
         for names in (head, middle, last):
