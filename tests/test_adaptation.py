@@ -28,7 +28,7 @@ def adaptive(tmp_path_factory):
         model.out.bias[0] += OFFSET / float(model.y_std[0])
     path = save_model(model, str(tmp / 'off_by_half_mm'), {'version': 1})
     # a light regularisation, so that one layer shows the offset going: the shipped
-    # lambda = 2 (chosen on the plant panel for control) takes about a tenth of such an
+    # lambda = 200 (chosen on the plant panel for control) takes well under 1 % of such an
     # offset per layer (RESULTS, the plant panel)
     from test_faults import params_dir
     params = params_dir(tmp, 'waam_model', 'model_adapter', regularisation=0.01)

@@ -7,7 +7,7 @@
     version_dir: 'runs/models'  # folder where every fine-tuned version is kept
     n_layers: 2  # how many most recent layers to fine-tune on (build_sequencer finetune_layers asks for it per request)
     scope: 'offset'  # what fine-tuning changes: "offset" (the output offset d of y = C x + d), "output" (C and d) or "all" (every weight)
-    regularisation: 2.0  # lambda of ||theta - theta_i||^2 (with the offset: the update is the layer mean residual times n / (n + lambda N); 2 takes about a third of it per layer)
+    regularisation: 200.0  # lambda of ||theta - theta_i||^2 (with the offset: the update is the layer mean residual times n / (n + lambda N); 200 takes about 0.5 % of it per layer, chosen on the plant panel: larger updates made the walls rougher)
     epochs: 150  # Adam steps per fine-tuning
     learning_rate: 0.003  # Adam learning rate
     holdout_fraction: 0.25  # fraction at the end of each layer held out for the acceptance test

@@ -42,7 +42,7 @@ PARAMS = [
     Param('n_layers', 2, 'how many most recent layers to fine-tune on', 1, 100),
     Param('scope', 'offset', 'what fine-tuning changes: "offset" (the output offset d of '
           'y = C x + d), "output" (C and d) or "all" (every weight)', choices=SCOPES),
-    Param('regularisation', 2.0, 'lambda of ||theta - theta_i||^2', 0.0, 1e6),
+    Param('regularisation', 200.0, 'lambda of ||theta - theta_i||^2', 0.0, 1e6),
     Param('epochs', 150, 'Adam steps per fine-tuning', 1, 100000),
     Param('learning_rate', 0.003, 'Adam learning rate', 1e-6, 1.0),
     Param('holdout_fraction', 0.25, 'fraction at the end of each layer held out for the '

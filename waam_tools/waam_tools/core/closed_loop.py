@@ -164,7 +164,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     needs_model = strategy in MODEL_STRATEGIES
     if needs_model and model is None:
         raise ValueError('strategy %r needs a model' % strategy)
-    ft_opts = {'lam': 2.0, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0,
+    ft_opts = {'lam': 200.0, 'epochs': 150, 'lr': 0.003, 'holdout_frac': 0.25, 'seed': 0,
                'scope': 'offset', 'max_sensitivity_ratio': 2.0, 'n_layers': 2}
     ft_opts.update(finetune_options or {})
     ft_layers = int(ft_opts.pop('n_layers', 1))
