@@ -15,12 +15,18 @@ def next_domain_id() -> int:
     return 1 + (_BASE + next(_COUNTER)) % 100
 
 
-@pytest.fixture(scope='session')
+_BASELINE_BUILD = []
+
+
+@pytest.fixture(scope='module')
 def baseline_build(tmp_path_factory):
     """A 2-layer constant-input build through the graph (tests/test_graph_build.run_build:
-    dwell 5 s, the shipped parameters), run once for every test that reads it."""
-    from test_graph_build import run_build
-    return run_build(tmp_path_factory.mktemp('graph'), 'baseline')
+    dwell 5 s, the shipped parameters), run once per pytest run for every test that reads
+    it."""
+    if not _BASELINE_BUILD:
+        from test_graph_build import run_build
+        _BASELINE_BUILD.append(run_build(tmp_path_factory.mktemp('graph'), 'baseline'))
+    return _BASELINE_BUILD[0]
 
 
 @pytest.fixture

@@ -123,6 +123,7 @@ class BagRecorder(Node):
         self.skipped = set()
         self._status = None
         self.layer_records = 0      # layer records received (published on recorder_status)
+        self._record_topic = ns + '/layer_record'
         self._last_write = time.monotonic()
         self._status_pub = self.create_publisher(DiagnosticStatus, 'recorder_status',
                                                  qos.LATCHED)
@@ -293,7 +294,7 @@ class BagRecorder(Node):
 
     def _write(self, topic: str, type_name: str, data: bytes, latched: bool) -> None:
         self._last_write = time.monotonic()
-        if self._relative(topic) == '/layer_record':
+        if topic == self._record_topic:
             # a client that ends the graph after a build waits for its last record here
             self.layer_records += 1
             self._publish_status()

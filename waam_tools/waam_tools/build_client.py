@@ -78,7 +78,8 @@ class RecorderStatus:
     def __init__(self, node):
         from diagnostic_msgs.msg import DiagnosticStatus
         from waam_common import qos
-        self.node, self.state = node, {}
+        from waam_controller.bag_recorder import RECORDS_KEY
+        self.node, self.state, self._records_key = node, {}, RECORDS_KEY
         self.sub = node.create_subscription(DiagnosticStatus, 'recorder_status', self._on,
                                             qos.LATCHED)
 
@@ -96,8 +97,7 @@ class RecorderStatus:
         return True
 
     def layer_records(self) -> int:
-        from waam_controller.bag_recorder import RECORDS_KEY
-        value = self.state.get(RECORDS_KEY, '0')
+        value = self.state.get(self._records_key, '0')
         return int(value) if value.isdigit() else 0
 
     def close(self) -> None:
