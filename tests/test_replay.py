@@ -22,7 +22,7 @@ from conftest import next_domain_id  # noqa: E402
 from waam_common import qos  # noqa: E402
 from waam_common.bag_types import waam_typestore  # noqa: E402
 from waam_tools.replay import (  # noqa: E402
-    BagError, plan_replay, replay, wait_for_subscribers)
+    BagError, DEFAULT_NAMESPACE, plan_replay, replay, wait_for_subscribers)
 from waam_interfaces.msg import ModelPrediction  # noqa: E402
 
 N = 12
@@ -68,17 +68,25 @@ def model_path(tmp_path):
 
 
 def test_foreign_bag_replays_through_the_prediction_node(tmp_path, model_path):
+    """Played under the replay's own namespace (the default of `waam replay`) into a
+    prediction node started in it; a probe on the recorded names hears nothing."""
     bag = str(tmp_path / 'foreign')
     _write_bag(bag, with_unknown=True)
     domain = next_domain_id()
-    proc = Proc(_command('waam_model', 'rnn_prediction', ['-p', 'model_path:=' + model_path]),
+    ns = DEFAULT_NAMESPACE
+    proc = Proc(_command('waam_model', 'rnn_prediction',
+                         ['-p', 'model_path:=' + model_path, '-r', '__ns:=' + ns,
+                          '-r', '/clock:=%s/clock' % ns]),
                 domain, str(tmp_path / 'pred.log'))
     assert proc.wait_for('ready', 60.0), proc.output()
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain)
-    node = Node('replay_probe', context=ctx)
-    got = []
+    node = Node('replay_probe', context=ctx, namespace=ns)
+    got, root = [], []
     sub = node.create_subscription(ModelPrediction, 'prediction', got.append, qos.CONTROL)
+    # what a graph on the recorded names would receive: nothing
+    node.create_subscription(type(_feed_state()), '/wire_feed_state', root.append,
+                             qos.RELIABLE_SENSOR)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     # The predictions are volatile: the probe must have matched the node's publisher
@@ -93,7 +101,7 @@ def test_foreign_bag_replays_through_the_prediction_node(tmp_path, model_path):
     os.environ.update(ros_env(domain))
     try:
         t = threading.Thread(target=lambda: logs.append(
-            replay(bag, rate=2.0, start_delay=1.5, log=logs.append)))
+            replay(bag, rate=2.0, start_delay=1.5, log=logs.append, namespace=ns)))
         t.start()
         end = time.monotonic() + 30.0
         while t.is_alive() and time.monotonic() < end:
@@ -116,7 +124,22 @@ def test_foreign_bag_replays_through_the_prediction_node(tmp_path, model_path):
     assert [p.period for p in got] == list(range(N)), [p.period for p in got]
     assert all(p.valid and p.model_version == 3 for p in got)
     assert got[0].header.stamp.sec == 100
+    assert root == []
     assert status == 0
+
+
+def _feed_state():
+    from waam_interfaces.msg import WireFeedState
+    return WireFeedState()
+
+
+def test_waam_replay_plays_under_its_own_namespace_unless_told():
+    from waam_tools.cli import make_parser
+    parser = make_parser()
+    assert parser.parse_args(['replay', 'b']).namespace == DEFAULT_NAMESPACE == '/replay'
+    assert parser.parse_args(['replay', 'b', '--namespace', '/']).namespace == '/'
+    args = parser.parse_args(['replay', 'b', '--namespace', '1bad'])
+    assert args.func(args) == 2
 
 
 class _Pub:

@@ -7,6 +7,11 @@ open-loop re-prediction with another model, a fine-tuning schedule tried offline
 rosbag2 bag with our message types works, including one recorded with `ros2 bag record`
 on a real cell. Topics whose type this installation does not know are skipped with a
 warning; a bag that cannot be read is refused with a clear error.
+
+By default the bag plays under a namespace of its own (`/replay`: /replay/bead_geometry,
+/replay/clock), so a replay never reaches a live graph by mistake: run the nodes it feeds
+in that namespace (`--ros-args -r __ns:=/replay -r /clock:=/replay/clock`), or pass
+`--namespace /` to play on the recorded names.
 """
 import importlib
 import sys
@@ -18,6 +23,10 @@ from waam_common.bags import open_bag, READ_ERRORS
 # Not replayed by default: the clock is regenerated, and these are the graph's own (also
 # under a namespace: /cellA/clock).
 DEFAULT_EXCLUDE = ('/clock', '/rosout', '/parameter_events')
+
+
+#: the namespace `waam replay` plays under unless told otherwise
+DEFAULT_NAMESPACE = '/replay'
 
 
 class BagError(ValueError):
@@ -117,8 +126,13 @@ ACK_TIMEOUT_S = 5.0   # s, longest wait for the subscribers to acknowledge the l
 
 def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = False,
            clock: bool = True, start_delay: float = 1.0, log=print,
-           match_timeout: float = 10.0, into_live: bool = False) -> int:
+           match_timeout: float = 10.0, into_live: bool = False,
+           namespace: str = '') -> int:
     """Play the bag; returns the number of messages published.
+
+    `namespace` ('' or '/': the recorded names) is put in front of every recorded topic
+    and of /clock; a relative `remaps` target resolves under it, an absolute one is
+    taken as it is. The check for a running build looks in that namespace.
 
     Playback starts after `start_delay` s, or later, once every replayed topic has
     matched a subscriber, waiting at most `match_timeout` s for them
@@ -129,6 +143,8 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
     from rosgraph_msgs.msg import Clock
     from waam_common import qos
     from waam_common.stamps import to_stamp
+    from waam_tools.graph import check_namespace
+    ns = check_namespace(namespace) if namespace not in ('', '/') else ''
     reader, plan, skipped = plan_replay(path, topics, remaps=remaps)
     for name, why in sorted(skipped.items()):
         log('replay: skipping %s (%s)' % (name, why))
@@ -136,7 +152,7 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
         reader.close()
         raise BagError('bag %s has no topic this installation can replay' % path)
     rclpy.init()
-    node = Node('bag_replay')
+    node = Node('bag_replay', namespace=ns or None)
     if not into_live:
         build = running_build(node, lambda dt: rclpy.spin_once(node, timeout_sec=dt))
         if build:
@@ -147,9 +163,11 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
                 'build %s is running in this graph: a replay would drive it with old data '
                 '(pass --into-live to play into it anyway, or run the replay in another '
                 'ROS domain or namespace)' % build)
+    plan = {t: (ns + out if ns and out.startswith('/') and out == t else out, cls, typ)
+            for t, (out, cls, typ) in plan.items()}
     pubs = {t: node.create_publisher(cls, out, _qos_of(reader, t))
             for t, (out, cls, _) in plan.items()}
-    clock_pub = node.create_publisher(Clock, '/clock', qos.CLOCK) if clock else None
+    clock_pub = node.create_publisher(Clock, ns + '/clock', qos.CLOCK) if clock else None
     conns = [c for c in reader.connections if c.topic in plan]
     sent = 0
     try:
@@ -204,6 +222,10 @@ def add_replay_parser(sub):
     p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
     p.add_argument('--match-timeout', type=float, default=10.0,
                    help='s to wait for a subscriber on every replayed topic before playing')
+    p.add_argument('--namespace', default=DEFAULT_NAMESPACE,
+                   help='namespace put in front of every recorded topic and of /clock '
+                   '(default %s; "/": the recorded names, into the graph itself)'
+                   % DEFAULT_NAMESPACE)
     p.add_argument('--into-live', action='store_true',
                    help='play even though a build is running in the graph (refused '
                    'without it)')
@@ -225,14 +247,23 @@ def cmd_replay(args) -> int:
     if not args.match_timeout >= 0:
         print('waam replay: --match-timeout must be >= 0 s', file=sys.stderr)
         return 2
+    if args.namespace not in ('', '/'):
+        from waam_tools.graph import check_namespace
+        try:
+            check_namespace(args.namespace)
+        except ValueError as err:
+            print('waam replay: --namespace: %s' % err, file=sys.stderr)
+            return 2
     try:
         n = replay(args.bag, args.rate, args.topics, remaps, args.loop, not args.no_clock,
-                   match_timeout=args.match_timeout, into_live=args.into_live)
+                   match_timeout=args.match_timeout, into_live=args.into_live,
+                   namespace=args.namespace)
     except LiveBuildError as err:
         print('waam replay: %s' % err, file=sys.stderr)
         return 1
     except BagError as err:
         print('waam replay: %s' % err, file=sys.stderr)
         return 1
-    print('replayed %d messages from %s' % (n, args.bag))
+    print('replayed %d messages from %s%s' % (
+        n, args.bag, ' under %s' % args.namespace if args.namespace not in ('', '/') else ''))
     return 0
