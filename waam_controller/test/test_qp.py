@@ -44,6 +44,10 @@ def grid_optimum(cfg, ybar, J, y_target, u_prev, n=401):
     r = du @ np.asarray(J).T + (np.asarray(ybar) - np.asarray(y_target))
     W2 = np.asarray(cfg.weights) ** 2
     cost = (r ** 2 * W2).sum(axis=1) + (du ** 2 * np.asarray(cfg.lam)).sum(axis=1)
+    # the input prior: rho_i ((u_i - u*_i) / box width_i)^2 in mm^2, so in SI rho_i 1e-6 ...
+    width = np.asarray(cfg.u_max) - np.asarray(cfg.u_min)
+    off = (np.asarray(u_prev) + du - np.asarray(cfg.u_nominal)) / width
+    cost = cost + (off ** 2 * np.asarray(cfg.input_prior)).sum(axis=1) * 1e-6
     if cfg.vpd_band is not None:
         u = np.asarray(u_prev) + du
         ratio = u[:, 1] / u[:, 0]
@@ -85,7 +89,7 @@ def check_against_grid(cfg, ybar, J, y_target, u_prev):
     res = qp.solve(ybar, J, y_target, u_prev)
     assert res.ok, res.status
     g_cost, g_du = grid_optimum(cfg, ybar, J, y_target, u_prev)
-    cost = qp.cost(res.du, ybar, J, y_target)
+    cost = qp.cost(res.du, ybar, J, y_target, u_prev)
     assert cost == pytest.approx(res.cost, rel=1e-9)
     # Within 1e-6 relative of the grid optimum, or better (the grid is coarse).
     assert cost <= g_cost * (1 + 1e-6) + 1e-18, (cost, g_cost)
@@ -142,6 +146,44 @@ def test_random_cases_exact_and_grid(seed):
     _, g_cost, _, cost = check_against_grid(cfg, ybar, J, y_target, u_prev)
     exact = exact_box_optimum(cfg, ybar, J, y_target, u_prev)
     assert cost == pytest.approx(exact[0], rel=1e-7, abs=1e-18)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_input_prior_exact_on_the_grid(seed):
+    """With the input prior the solve is still the optimum of the whole cost (the grid),
+    and the cost it reports includes the prior."""
+    rng = np.random.default_rng(100 + seed)
+    cfg = ControllerConfig(input_prior=tuple(rng.uniform(0.05, 20.0, 2))).validate()
+    J = J_NOM * rng.uniform(0.3, 3.0, (2, 2))
+    u_prev = rng.uniform(cfg.u_min, cfg.u_max)
+    ybar = Y_NOM * rng.uniform(0.5, 1.5, 2)
+    y_target = Y_NOM * rng.uniform(0.5, 1.5, 2)
+    res, g_cost, _, cost = check_against_grid(cfg, ybar, J, y_target, u_prev)
+    plain = OneStepQP(ControllerConfig()).cost(res.du, ybar, J, y_target)
+    assert cost > plain       # the prior's term is in it
+
+
+def test_input_prior_keeps_the_inputs_out_of_the_corner():
+    """A target the model reaches only far from u*: the one-step law alone walks there
+    over the periods of a layer (the prior off: the paper's QP), with the prior it stops
+    where the predicted gain pays for the distance, nearer u*."""
+    J = np.array([[-0.24, 0.028], [-0.10, 0.08]])       # well conditioned
+    far_input = U_NOM + np.array([0.006, 0.03])          # near the corner of the box
+    y_target = Y_NOM + J @ (far_input - U_NOM)
+    ends = {}
+    for rho in ((0.0, 0.0), (10.0, 10.0)):
+        qp = OneStepQP(ControllerConfig(input_prior=rho))
+        u = U_NOM.copy()
+        for _ in range(1000):         # the model linear about u*, as the law sees it
+            ybar = Y_NOM + J @ (u - U_NOM)
+            res = qp.solve(ybar, J, y_target, u)
+            assert res.ok
+            u = res.u_next
+        ends[rho] = u
+    box = np.asarray(ControllerConfig().u_max) - np.asarray(ControllerConfig().u_min)
+    far, near = (np.abs(ends[r] - U_NOM) / box for r in ((0.0, 0.0), (10.0, 10.0)))
+    np.testing.assert_allclose(ends[(0.0, 0.0)], far_input, atol=2e-4)  # all the way
+    assert np.all(near < 0.7 * far)
 
 
 def test_alpha_update():
@@ -295,6 +337,7 @@ def test_config_defaults_are_the_papers():
     ('control_rate', 0.0), ('target', (0.0, 0.005)), ('u_nominal', (0.02, 0.06)),
     ('vpd_band', (9.0, 8.0)), ('vpd_band', (100.0, 200.0)), ('fallback', 'panic'),
     ('max_iter', 0), ('stale_after_periods', -1.0), ('lam', (1.0, 2.0, 3.0)),
+    ('input_prior', (-1.0, 0.0)), ('input_prior', (float('inf'), 0.0)),
 ])
 def test_config_validate_names_field(field, value):
     with pytest.raises(ValueError, match=field):

@@ -51,6 +51,8 @@ PARAMS = [
     Param('strategy', 'rnn', 'strategy used when the layer plan names none', choices=STRATEGIES),
     Param('regularisation', [0.01, 0.1], 'Lambda = diag(l_vT, l_vW), dimensionless', 0.0, 1e6),
     Param('weights', [1.0, 1.0], 'W = diag(w_dh, w_w), dimensionless', 0.0, 1e6),
+    Param('input_prior', [0.0, 0.0], 'rho = [rho_vT, rho_vW], mm^2: cost of an input one box '
+          'width from nominal_input (0: off, the paper\'s QP)', 0.0, 1e3),
     Param('max_increment', [0.002, 0.00423], 'm/s, |u_k - u_{k-1}| limit per step',
           1e-6, 0.1),
     Param('input_min', [0.002, 0.0212], 'm/s, lower bounds of [v_T, v_W]', 0.0, 1.0),
@@ -90,8 +92,8 @@ class GeometryController(Node):
     def __init__(self, **kwargs):
         super().__init__('geometry_controller', **kwargs)
         p = declare_all(self, PARAMS)
-        for name in ('regularisation', 'weights', 'max_increment', 'input_min', 'input_max',
-                     'target', 'nominal_input', 'vpd_band'):
+        for name in ('regularisation', 'weights', 'input_prior', 'max_increment', 'input_min',
+                     'input_max', 'target', 'nominal_input', 'vpd_band'):
             if len(p[name]) != 2:
                 raise ParameterError("parameter '%s': value %r must hold 2 numbers"
                                      % (name, p[name]))

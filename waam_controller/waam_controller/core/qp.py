@@ -19,10 +19,20 @@ input Jacobian ``J`` = J_k about the previous input ``u_prev`` = u_{k-1}.  The i
 ``du`` solves
 
     min_du ||W (J du + ybar - y*)||^2 + du' Lambda du
+           + sum_i rho_i ((u_prev,i + du_i - u*_i) / (u_max,i - u_min,i))^2
     s.t.   |du| <= du_max,   u_min <= u_prev + du <= u_max,
            [optional] vpd_min <= (v_W,prev + dv_W) / (v_T,prev + dv_T) <= vpd_max,
 
 and the applied input is u_k = u_prev + alpha du.
+
+The last term (``input_prior`` rho, off by default: the paper's QP) is a prior on the
+input itself: an input a whole box width from the nominal u* costs rho_i (in mm^2, like a
+squared output error of sqrt(rho_i) mm).  Lambda only slows the approach to the model's
+optimum; over the periods of a layer the one-step law still walks to the input that the
+model says fits the targets, however far into a corner of the box that lies.  Where the
+model is wrong (a plant it was not trained on) those corners are where it is most wrong,
+and the prior keeps the inputs where the model was identified unless the predicted gain
+pays for the distance.
 
 Units of the public API are SI: u = [v_T, v_W] in m/s, y = [dh, w] in m, J in
 m/(m/s) = s.  Internally everything is scaled to mm (u and y times 1e3) before it reaches
@@ -57,7 +67,7 @@ NODE_PARAMS = {
     'regularisation': 'lam', 'weights': 'weights', 'max_increment': 'du_max',
     'input_min': 'u_min', 'input_max': 'u_max', 'step_size': 'alpha',
     'control_rate': 'control_rate', 'target': 'target', 'nominal_input': 'u_nominal',
-    'vpd_band': 'vpd_band', 'fallback': 'fallback',
+    'vpd_band': 'vpd_band', 'fallback': 'fallback', 'input_prior': 'input_prior',
     'max_layer_height_target': 'dh_max_target', 'qp_max_iterations': 'max_iter',
 }
 
@@ -98,6 +108,9 @@ class ControllerConfig:
         control_rate: control / prediction update rate, Hz, > 0.
         target: nominal target (dh*, w*), m, > 0.
         u_nominal: nominal input (v_T*, v_W*), m/s, within [u_min, u_max].
+        input_prior: rho = (rho_vT, rho_vW), weight of each input's distance from
+            u_nominal relative to its box width (mm^2, the output errors' unit), >= 0;
+            (0, 0): off (the paper's QP).
         vpd_band: None, or (vpd_min, vpd_max) bounds on the volume per distance
             v_W / v_T (dimensionless), 0 < vpd_min < vpd_max, reachable inside the box.
         stale_after_periods: a prediction older than this many control periods is stale.
@@ -117,6 +130,7 @@ class ControllerConfig:
     control_rate: float = 10.0
     target: _Pair = (0.0018, 0.0052)
     u_nominal: _Pair = (0.0075, 0.0635)
+    input_prior: _Pair = (0.0, 0.0)
     vpd_band: Optional[_Pair] = None
     stale_after_periods: float = 2.0
     fallback: str = 'hold'
@@ -125,7 +139,8 @@ class ControllerConfig:
     eps_rel: float = 1e-7
     max_iter: int = 4000
 
-    _PAIRS = ('lam', 'weights', 'du_max', 'u_min', 'u_max', 'target', 'u_nominal')
+    _PAIRS = ('lam', 'weights', 'du_max', 'u_min', 'u_max', 'target', 'u_nominal',
+              'input_prior')
     _FALLBACKS = ('hold', 'loglog')
 
     def __post_init__(self):
@@ -195,7 +210,7 @@ class ControllerConfig:
 
         for name in self._PAIRS:
             finite(name, getattr(self, name))
-        for name in ('lam', 'weights'):
+        for name in ('lam', 'weights', 'input_prior'):
             if min(getattr(self, name)) < 0.0:
                 fail(name, getattr(self, name), 'each >= 0')
         if min(self.du_max) <= 0.0:
@@ -360,6 +375,12 @@ class OneStepQP:
                                (self._du_max, self._u_min, self._u_max))
         self._box_si_f = tuple(tuple(b.tolist()) for b in self._si_box)
         self._vpd_f = None if c.vpd_band is None else tuple(float(v) for v in c.vpd_band)
+        # the input prior per input in mm units: rho_i / r_i^2 and u*_i (None: off)
+        self._prior_f = None
+        if any(v > 0.0 for v in c.input_prior):
+            self._prior_f = tuple(
+                (float(rho) / ((hi - lo) * MM) ** 2, float(un) * MM)
+                for rho, lo, hi, un in zip(c.input_prior, c.u_min, c.u_max, c.u_nominal))
 
     @property
     def P_nnz(self) -> int:
@@ -483,6 +504,13 @@ class OneStepQP:
         h11 = c * j01 + d * j11 + lam1
         g0 = a * e0 + b * e1
         g1 = c * e0 + d * e1
+        prior = self._prior_f
+        if prior is not None:
+            (k0, un0), (k1, un1) = prior
+            h00 += k0
+            h11 += k1
+            g0 += k0 * (up0 - un0)
+            g1 += k1 * (up1 - un1)
         p0, p1, p2, q0, q1 = 2.0 * h00, 2.0 * h01, 2.0 * h11, 2.0 * g0, 2.0 * g1
         # Increment box (box_increment_bounds, in mm).
         (dm0, dm1), (n0, n1), (x0, x1) = self._box_mm_f
@@ -561,6 +589,9 @@ class OneStepQP:
         r0 = j00 * du0 + j01 * du1 + e0 / MM
         r1 = j10 * du0 + j11 * du1 + e1 / MM
         cost = (r0 * (w0 * r0) + r1 * (w1 * r1)) + (du0 * (lam0 * du0) + du1 * (lam1 * du1))
+        if prior is not None:   # in SI as the rest: k_i (mm units) times (m/s)^2
+            d0, d1 = u0 + du0 - un0 / MM, u1 + du1 - un1 / MM
+            cost += k0 * d0 * d0 + k1 * d1 * d1
         result = QPResult(du=np.array((du0, du1)),
                           u_next=np.array((u0 + alpha * du0, u1 + alpha * du1)),
                           status=status, ok=True, iterations=iters,
@@ -569,8 +600,15 @@ class OneStepQP:
         return result
 
     def cost(self, du: Sequence[float], ybar: Sequence[float], J: Sequence[Sequence[float]],
-             y_target: Sequence[float]) -> float:
-        """Objective ||W(J du + ybar - y*)||^2 + du' Lambda du in SI (m^2), for checks."""
+             y_target: Sequence[float], u_prev: Optional[Sequence[float]] = None) -> float:
+        """Objective ||W(J du + ybar - y*)||^2 + du' Lambda du in SI (m^2), for checks;
+        with the input prior on, its term too (it needs `u_prev`)."""
         du = np.asarray(du, float)
         e = np.asarray(ybar, float) - np.asarray(y_target, float)
-        return _cost(np.asarray(J, float), self._W2, self._lam, e, du)
+        out = _cost(np.asarray(J, float), self._W2, self._lam, e, du)
+        if self._prior_f is not None:
+            if u_prev is None:
+                raise ValueError('cost: the input prior needs u_prev')
+            for (k, un), u, d in zip(self._prior_f, np.asarray(u_prev, float), du):
+                out += k * (u + d - un / MM) ** 2
+        return out
