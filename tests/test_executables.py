@@ -49,6 +49,8 @@ BAD = [
     ('waam_sim_hw', 'wire_feed_driver', 'max_rate:=5.0', 'max_rate', 'out of range'),
     ('waam_controller', 'geometry_controller', 'strategy:=pid', 'strategy', 'not allowed'),
     ('waam_controller', 'build_sequencer', 'dwell:=fast', 'dwell', 'wrong type'),
+    ('waam_controller', 'build_sequencer', 'start_factor_range:=[1.2, 2.0]',
+     'start_factor_range', 'not allowed'),
     ('waam_scanner', 'profile_processor', 'no_such_key:=1', 'no_such_key', 'unknown'),
     ('waam_model', 'model_adapter', 'max_sensitivity_ratio:=0.5', 'max_sensitivity_ratio',
      'not allowed'),

@@ -20,3 +20,11 @@
     state_file: ''  # JSON file where the build state is kept after every layer; a restarted sequencer given the same build_id resumes from it ("": off)
     control_rate: 10.0  # Hz, control periods per second (layer starts on a period boundary)
     stop_on_recorder_error: false  # abort the build when the bag recorder reports a write error (false: the build goes on, the recorder resumes in a new bag)
+    end_program: 'off'  # start program at every arc on: off, fixed (start_factor at both ends) or learned layer to layer from the measured heights (core.ends)
+    start_factor: 1.0  # m_s, v_T multiplier at the arc-on point (> 1: less deposit at the start), the first layer's when learned
+    start_factor_range: [0.5, 2.0]  # [min, max] of m_s (min <= 1 <= max)
+    start_length: 0.008  # m, travel over which the multiplier returns to 1
+    end_zone: 0.005  # m, length at each wall end the learner measures
+    end_learning_gain: 0.5  # learning gain of the start program
+    end_level_gain: 0.5  # share of an end's height step removed per layer
+    start_factor_max_change: 0.15  # largest change of m_s from one layer to the next at the same end

@@ -198,7 +198,10 @@ def test_period_zero_waits_longer_only_for_an_announced_model(ros, announced):
 @pytest.mark.parametrize('bad', [
     {'path_length': 0.0}, {'path_length': float('nan')}, {'s': []},
     {'previous_height': [0.0] * 5}, {'target_height': [float('inf')] * 221},
-    {'direction': 3}, {'target_width': float('nan')}])
+    {'direction': 3}, {'target_width': float('nan')},
+    {'start_length': 0.06}, {'start_length': float('nan')}, {'start_length': -0.001},
+    {'start_length': 0.008, 'start_factor': 5.0},
+    {'start_length': 0.008, 'start_factor': float('inf')}])
 def test_hostile_layer_plan_is_refused_and_the_node_lives_on(ros, bad):
     rig = Rig(ros, 'rnn', {})
     grid = np.linspace(0.0, 0.11, 221)

@@ -5,7 +5,9 @@ and bead geometry); `core.period.ControlPeriod` gets the same inputs directly. O
 layers (a layer start in each direction, one with a start input the prediction node chose,
 one with a start input outside the box that must be ignored) every command, every control
 step and every record of the measurement feedback must be the same, with the feedback on
-and off and with the one-step and a longer prediction horizon."""
+and off and with the one-step and a longer prediction horizon; with the feedback on, the
+plans also carry a start program (a faster start, then a slower one), which both apply
+to the command sent and not to the law's own decision."""
 import numpy as np
 import pytest
 
@@ -13,6 +15,7 @@ pytest.importorskip('rclpy')
 from std_msgs.msg import Header  # noqa: E402
 from waam_common import qos  # noqa: E402
 from waam_common.stamps import to_stamp  # noqa: E402
+from waam_controller.core.ends import plan_start_program  # noqa: E402
 from waam_controller.core.feedback import LayerFeedback  # noqa: E402
 from waam_controller.core.period import ControlPeriod  # noqa: E402
 from waam_controller.core.strategies import make_strategy  # noqa: E402
@@ -34,9 +37,11 @@ def plans():
     rng = np.random.default_rng(3)
     bumpy = 0.0018 + 0.0003 * np.sin(GRID * 90.0) + 0.0001 * rng.standard_normal(GRID.size)
     return [dict(layer=0, direction=1, target_height=np.full(GRID.size, 0.0018),
-                 previous_height=np.zeros(GRID.size), start_input=(0.0082, 0.0601)),
+                 previous_height=np.zeros(GRID.size), start_input=(0.0082, 0.0601),
+                 start_program=(1.6, 0.004)),
             dict(layer=1, direction=-1, target_height=np.full(GRID.size, 0.0036),
-                 previous_height=bumpy, start_input=(0.5, 0.5))]   # outside the box
+                 previous_height=bumpy, start_input=(0.5, 0.5),   # outside the box
+                 start_program=(0.7, 0.006))]
 
 
 @pytest.mark.parametrize('feedback', [False, True], ids=['no-feedback', 'feedback'])
@@ -66,13 +71,15 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
     fb = LayerFeedback(node.fb_config, L) if feedback else None
     rng = np.random.default_rng(7)
     t = 0.0
+    programmed = 0
     for p in plans():
         layer, direction = p['layer'], p['direction']
+        factor, length = p['start_program'] if feedback else (1.0, 0.0)
         plan_pub.publish(LayerPlan(build_id='parity', strategy='rnn', layer=layer, n_layers=2,
                                    direction=direction, path_length=L, target_width=0.0052,
                                    s=GRID.tolist(), target_height=p['target_height'].tolist(),
                                    previous_height=p['previous_height'].tolist(),
-                                   active=True))
+                                   start_factor=factor, start_length=length, active=True))
         assert ros.spin_until(lambda: node.plan is not None and node.plan.layer == layer, WAIT_S)
         # the core: the same layer start
         prev = PreviousLayer(GRID, p['previous_height'], substrate=layer == 0)
@@ -86,7 +93,7 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
                 fb.finish_layer()
             fb.start_layer(direction, learn=False)
         core.start_layer(make_strategy('rnn', cfg), direction, L, target,
-                         cfg.u_nominal, fb)
+                         cfg.u_nominal, fb, plan_start_program(direction, factor, length))
         s = 0.0 if direction > 0 else L
         for k in range(PERIODS):
             stamp = to_stamp(t)
@@ -122,12 +129,14 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
             res = core.step(k, s, (np.array(ybar), jac), horizon,
                             applied_wire_feed=0.0 if applied is None else applied,
                             prediction_input=np.array(u_pred), now=t)
-            assert (cmd.torch_speed, cmd.wire_feed_rate) == (float(res.u[0]),
-                                                             float(res.u[1])), \
+            programmed += int(not np.array_equal(res.sent, res.u))
+            assert (cmd.torch_speed, cmd.wire_feed_rate) == (float(res.sent[0]),
+                                                             float(res.sent[1])), \
                 (layer, k, list(step.input_previous), res.u_prev.tolist(),
                  step.fallback_reason, res.out.reason.value)
             assert step.s_target == res.s_target, (layer, k)
             assert list(step.input_previous) == [float(v) for v in res.u_prev], (layer, k)
+            assert list(step.input) == [float(v) for v in res.sent], (layer, k)
             assert list(step.target) == [float(v) for v in res.out.y_target], (layer, k)
             assert list(step.predicted) == [float(v) for v in res.out.predicted_y], (layer, k)
             assert step.fallback_reason == ('' if not res.fell_back
@@ -144,3 +153,5 @@ def test_node_and_core_give_the_same_commands_and_records(ros, feedback, horizon
             want = [(a, tuple(b), tuple(c)) for a, b, c in fb._rec]
             assert got == want and len(want) >= PERIODS - 1, (len(got), len(want))
     assert not any(s.fallback_reason for s in steps), [s.fallback_reason for s in steps]
+    # the start programs changed the first commands of both layers, and only with them
+    assert (programmed >= 4) if feedback else (programmed == 0), programmed

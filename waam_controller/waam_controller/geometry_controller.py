@@ -38,6 +38,7 @@ from waam_model.core.horizon import MAX_HORIZON as MAX_TARGET_HORIZON
 from waam_model.core.loglog import LogLogModel
 from waam_model.defaults import DEFAULT_LOGLOG, resolve
 
+from waam_controller.core.ends import check_start_program, plan_start_program
 from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
 from waam_controller.core.period import ControlPeriod
 from waam_controller.core.qp import ControllerConfig
@@ -179,6 +180,13 @@ class GeometryController(Node):
             self._pending = None
             self._report_text('layer plan refused: ' + why, msg.layer)
             return
+        why = check_start_program(msg.start_factor, msg.start_length)
+        if why is not None:
+            self.get_logger().error('layer %d: layer plan refused: %s' % (msg.layer, why))
+            self.plan = None
+            self._pending = None
+            self._report_text('layer plan refused: ' + why, msg.layer)
+            return
         name = msg.strategy or self.default_strategy
         if name not in STRATEGIES:
             self.get_logger().error('layer plan names unknown strategy %r, using %r'
@@ -207,7 +215,9 @@ class GeometryController(Node):
         self._start_feedback(msg, name)
         self.core.start_layer(self.strategy, msg.direction, msg.path_length,
                               self._target, u_start,
-                              self.feedback if self._fb_layer == msg.layer else None)
+                              self.feedback if self._fb_layer == msg.layer else None,
+                              plan_start_program(msg.direction, msg.start_factor,
+                                                 msg.start_length))
         if self._early is not None and self._early.layer == msg.layer:
             self.on_boundary(self._early)
 
@@ -339,7 +349,8 @@ class GeometryController(Node):
         cmd = ProcessCommand()
         cmd.header.stamp = to_stamp(t_ns * 1e-9)
         cmd.header.frame_id = PATH_FRAME
-        cmd.torch_speed, cmd.wire_feed_rate = float(out.u[0]), float(out.u[1])
+        sent = res.sent      # the strategy's u_k, with the layer's start program applied
+        cmd.torch_speed, cmd.wire_feed_rate = float(sent[0]), float(sent[1])
         cmd.arc_on = True
         cmd.layer = plan.layer
         cmd.direction = 1 if plan.direction >= 0 else -1

@@ -15,6 +15,10 @@ float64[] program_fraction    # 1, open-loop input program (strategy 'program'):
                               # along the path in the travel direction, 0 start .. 1 end
 float64[] program_torch_speed # m/s, v_T at each program_fraction
 float64[] program_wire_feed_rate  # m/s, v_W at each program_fraction
+float64 start_factor          # 1, start program: v_T times 1 + (start_factor - 1)(1 - d /
+                              # start_length) over the first start_length of travel (d:
+                              # from the arc-on point), in [0.25, 4]
+float64 start_length          # m, in [0, 0.05]; 0: no start program
 float64 start_time            # s, clock time at which the layer is to start (arc on); a
                               # simulator does not run its clock past it before arc on
 bool active                   # false: build finished or aborted, controller goes idle

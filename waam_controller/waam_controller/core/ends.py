@@ -60,7 +60,12 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 import numpy as np
 
 __all__ = ['END_MODES', 'END_PARAMS', 'EndProgramConfig', 'LayerEnds', 'EndLearner',
-           'start_multiplier', 'apply_start_program', 'crater_fill_feed']
+           'start_multiplier', 'apply_start_program', 'crater_fill_feed',
+           'check_start_program', 'plan_start_program']
+
+#: bounds of a start program carried by a layer plan (the config's own are inside them)
+START_FACTOR_LIMITS = (0.25, 4.0)
+MAX_START_LENGTH = 0.05
 
 END_MODES = ('off', 'fixed', 'learned')
 
@@ -179,6 +184,32 @@ class LayerEnds:
     start_length: float          # m, l_s
     crater_fill_time: float      # s, t_cf
     crater_fill_feed_ratio: float
+
+
+def check_start_program(start_factor, start_length) -> Optional[str]:
+    """Why a layer plan's start program cannot be used (a sentence), or None: the
+    start length l_s finite in [0, 0.05] m (0: no start program) and, with l_s > 0, the
+    factor m_s finite in [0.25, 4]."""
+    try:
+        m, ls = float(start_factor), float(start_length)
+    except (TypeError, ValueError) as err:
+        return 'unreadable start program (%s)' % err
+    if not (math.isfinite(ls) and 0.0 <= ls <= MAX_START_LENGTH):
+        return 'start_length %r m is outside [0, %g] m' % (ls, MAX_START_LENGTH)
+    lo, hi = START_FACTOR_LIMITS
+    if ls > 0.0 and not (math.isfinite(m) and lo <= m <= hi):
+        return 'start_factor %r is outside [%g, %g]' % (m, lo, hi)
+    return None
+
+
+def plan_start_program(direction: int, start_factor: float,
+                       start_length: float) -> Optional[LayerEnds]:
+    """The start program a layer plan carries (checked by :func:`check_start_program`)
+    as the layer's ends, None when it carries none (start_length 0 or m_s 1)."""
+    if float(start_length) <= 0.0 or float(start_factor) == 1.0:
+        return None
+    start, stop = (0, 1) if int(direction) >= 0 else (1, 0)
+    return LayerEnds(start, stop, float(start_factor), float(start_length), 0.0, 1.0)
 
 
 def start_multiplier(distance: float, start_factor: float, start_length: float) -> float:

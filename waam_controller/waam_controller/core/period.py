@@ -17,7 +17,11 @@ prediction was made about), and:
    response (the QP tracks the corrected prediction);
 5. the strategy's step (QP and supervisor) with the outputs the model predicts;
 6. the prediction is recorded for the feedback at s*, and u_k becomes u_{k-1} of the next
-   period.
+   period;
+7. with an end program for the layer (`core.ends`), its start program turns u_k into the
+   command sent: v_T times m(d) over the first millimetres from the arc-on point, held in
+   the box and within the rate limit of the command sent before (u_k itself stays the
+   strategy's, so the law goes on from its own decision).
 """
 from dataclasses import dataclass
 import math
@@ -25,6 +29,7 @@ from typing import Callable, Optional, Tuple
 
 import numpy as np
 
+from .ends import apply_start_program, LayerEnds
 from .feedback import LayerFeedback
 from .qp import ControllerConfig
 from .safety import Reason
@@ -44,10 +49,16 @@ class PeriodResult:
     u_prev: np.ndarray           # m/s, u_{k-1} the decision was made from
     out: StepOutput              # the strategy's step: u, y*, predicted y, reason, QP status
     correction: Optional[np.ndarray] = None   # m, feedback added to the free response
+    command: Optional[np.ndarray] = None      # m/s, sent: u with the start program applied
 
     @property
     def u(self) -> np.ndarray:
         return self.out.u
+
+    @property
+    def sent(self) -> np.ndarray:
+        """The command to send (u, or u with the layer's start program applied)."""
+        return self.out.u if self.command is None else self.command
 
     @property
     def fell_back(self) -> bool:
@@ -73,21 +84,27 @@ class ControlPeriod:
         self.length = 0.0
         self._target: Optional[Callable[[float], np.ndarray]] = None
         self.feedback: Optional[LayerFeedback] = None
+        self.ends: Optional[LayerEnds] = None
+        self.last_sent: Optional[np.ndarray] = None
 
     def start_layer(self, strategy: Strategy, direction: int, length: float,
                     target: Callable[[float], np.ndarray],
                     u_start: Optional[np.ndarray] = None,
-                    feedback: Optional[LayerFeedback] = None) -> np.ndarray:
+                    feedback: Optional[LayerFeedback] = None,
+                    ends: Optional[LayerEnds] = None) -> np.ndarray:
         """A new layer: `strategy` restarts from `u_start` (default: the strategy's own
         start, u* or the first input of its program), `target(s)` gives y* = [dh*, w*] at
         path position s, `feedback` (opened for this layer) corrects the model strategies'
-        predictions. Returns the layer's start input."""
+        predictions, `ends` holds the layer's start program (None: none). The arc goes on
+        at the path start (0, or L for direction -1). Returns the layer's start input."""
         self.strategy = strategy
         self.direction = 1 if direction >= 0 else -1
         self.length = float(length)
         self._target = target
         self.feedback = feedback
+        self.ends = ends
         self.last_u = None
+        self.last_sent = None
         start = None if u_start is None else np.array(u_start, dtype=float)
         self.u_start = np.array(strategy.reset_layer(start), dtype=float)
         return self.u_start.copy()
@@ -147,8 +164,14 @@ class ControlPeriod:
             prediction_age_s=prediction_age_s, now=now, model_available=model_available,
             path_fraction=abs(s_target - start) / self.length if self.length > 0 else 0.0,
             predicted_outputs=predicted_outputs))
-        res = PeriodResult(k, float(s_now), float(s_target), u_prev, out, corr)
+        command = None
+        if self.ends is not None:
+            cfg = self.config
+            command = apply_start_program(out.u, abs(float(s_now) - start), self.ends,
+                                          cfg.u_min, cfg.u_max, self.last_sent, cfg.du_max)
+        res = PeriodResult(k, float(s_now), float(s_target), u_prev, out, corr, command)
         if corr is not None and not res.fell_back:
             fb.record(float(s_target), res.predicted_model, corr)
         self.last_u = out.u          # a fresh array of the step, not changed after
+        self.last_sent = np.array(res.sent, dtype=float)
         return res

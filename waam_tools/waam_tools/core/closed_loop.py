@@ -41,8 +41,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from waam_controller.core.ends import (apply_start_program, crater_fill_feed, EndLearner,
-                                       EndProgramConfig)
+from waam_controller.core.ends import crater_fill_feed, EndLearner, EndProgramConfig
 from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
 from waam_controller.core.period import ControlPeriod
 from waam_controller.core.qp import ControllerConfig
@@ -292,7 +291,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             st['layer'] = (layer, direction)
             st['rows'], st['fallbacks'] = [], 0
             st['ends'] = learner.for_layer(direction) if learner is not None else None
-            st['s_arc_on'], st['u_sent'], st['cf_feed'] = s_now, None, None
+            st['u_sent'], st['cf_feed'] = None, None
             s_map, h_map = plant.height_map()
             prev_layer = PreviousLayer(s_map, h_map, substrate=layer == 0)
             u_start = u_nom
@@ -312,7 +311,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             core.start_layer(strat, direction, length,
                              lambda s, i=layer, prev=prev_layer: layer_target(
                                  planner, i, prev, s, cfg.dh_max_target, w_star),
-                             u_start, fb)
+                             u_start, fb, st['ends'])
             if predictor is not None:
                 predictor.reset()
             if tracker is not None:
@@ -348,10 +347,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         reasons[out.reason.value] = reasons.get(out.reason.value, 0) + 1
         if res.fell_back:
             st['fallbacks'] += 1
-        u = np.array(out.u, dtype=float)
+        u = np.array(res.sent, dtype=float)
         if st['ends'] is not None:
-            u = apply_start_program(u, abs(s_now - st['s_arc_on']), st['ends'], cfg.u_min,
-                                    cfg.u_max, st['u_sent'], cfg.du_max)
             st['u_sent'] = u
         s_end = min(max(s_now + direction * float(u[0]) * period, 0.0), length)
         st['rows'].append((s_end, u, np.asarray(out.predicted_y, dtype=float),
