@@ -12,5 +12,5 @@
     layer_start_input: 'model'  # input a layer starts from: the model inverted for the layer's mean targets, or nominal_input (the paper)
     input_min: [0.002, 0.0212]  # m/s, lower bounds of [v_T, v_W] for the layer start input (the controller's input_min)
     input_max: [0.015, 0.1058]  # m/s, upper bounds of [v_T, v_W] for the layer start input (the controller's input_max)
-    layer_start_regularisation: 0.01  # weight of the distance from nominal_input (relative to the input box) against relative output errors when the layer start input is found (0: the exact inverse)
+    layer_start_regularisation: 0.1  # weight of the distance from nominal_input (relative to the input box) against relative output errors when the layer start input is found (0: the exact inverse)
     max_layer_height_target: 0.004  # m, cap on the mean dh target the layer start input is found for (the controller's)

@@ -116,7 +116,7 @@ def test_layer_starts_from_the_model_inverted_for_its_plan(ros, model_file):
     wfs.publish(_boundary(0, 0.0, layer=1))
     assert ros.spin_until(lambda: len(preds) == 2, 5.0)
     want = layer_input(ref, (0.0021, 0.0052), node.u_min, node.u_max, 0.11, 0.1,
-                       fallback=node.u_nominal, regularisation=0.01)
+                       fallback=node.u_nominal, regularisation=node.start_rho)
     got = np.array(preds[1].input_applied)
     assert got == pytest.approx(want, rel=1e-6)
     assert np.all(got >= node.u_min) and np.all(got <= node.u_max)

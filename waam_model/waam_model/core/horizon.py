@@ -33,8 +33,11 @@ __all__ = ['MAX_HORIZON', 'layer_input', 'predict_ahead', 'rise_horizon']
 MAX_HORIZON = 50
 
 #: Weight of the distance from the reference input in :func:`layer_input` (relative to
-#: the box), against relative output errors: 0.01 trades 10 % of the box for 1 % of error.
-REGULARISATION = 0.01
+#: the box), against relative output errors: 0.1 trades 10 % of the box for 3 % of error.
+#: Chosen on the training plants of the plant panel (docs/RESULTS.md): with 0.01 a model
+#: trained on another plant inverted its way into corners of the box where it was wrong
+#: by a factor of two (a plant's layers alternating 4.3 and 0.8 mm).
+REGULARISATION = 0.1
 
 
 def check_horizon(horizon) -> Tuple[int, int]:
