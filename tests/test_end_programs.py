@@ -50,13 +50,17 @@ def test_the_sequencer_learns_the_start_program_and_the_controller_sends_it(tmp_
         assert len(lc) > 20
         v = np.array([c.torch_speed for c in lc])
         w = np.array([c.wire_feed_rate for c in lc])
-        # constant inputs but for the start program: u* times m(d) from the arc on
+        # constant inputs but for the start program: u* times m(d) from the arc on, within
+        # the rate limit of u* at the first period
         m0 = start_multiplier(0.0, plans[layer].start_factor, 0.008)
-        assert v[0] == pytest.approx(min(max(cfg.u_nominal[0] * m0, cfg.u_min[0]),
+        u0, du = cfg.u_nominal[0], cfg.du_max[0]
+        assert v[0] == pytest.approx(min(max(u0 * m0, u0 - du, cfg.u_min[0]), u0 + du,
                                          cfg.u_max[0]), rel=2e-2)
+        assert v[0] != u0
         assert v[-1] == pytest.approx(cfg.u_nominal[0], rel=1e-12)
         assert np.all(w == cfg.u_nominal[1])
     for layer in range(4):
-        v = np.array([c.torch_speed for c in cmds if c.layer == layer and c.arc_on])
+        v = np.array([cfg.u_nominal[0]] +
+                     [c.torch_speed for c in cmds if c.layer == layer and c.arc_on])
         assert np.all((v >= cfg.u_min[0]) & (v <= cfg.u_max[0]))
-        assert np.all(np.abs(np.diff(v)) <= cfg.du_max[0] + 1e-12)
+        assert np.all(np.abs(np.diff(v)) <= cfg.du_max[0] + 1e-12)   # from u* on

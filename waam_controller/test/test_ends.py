@@ -44,6 +44,12 @@ def test_start_program_multiplies_the_torch_speed_within_the_box_and_the_rate_li
                             u_before=[0.008, 0.0635], max_increment=DU)
     assert u[0] == pytest.approx(0.010)                   # within du of the command before
     assert apply_start_program([0.0075, 0.0635], 0.02, ends, U_MIN, U_MAX)[0] == 0.0075
+    # past the program's length the command returns to u within the rate limit
+    u = apply_start_program([0.0075, 0.0635], 0.02, ends, U_MIN, U_MAX,
+                            u_before=[0.012, 0.0635], max_increment=DU)
+    assert u[0] == pytest.approx(0.012 - DU[0])
+    assert apply_start_program([0.0075, 0.0635], 0.02, ends, U_MIN, U_MAX,
+                               u_before=[0.008, 0.0635], max_increment=DU)[0] == 0.0075
     slow = EndLearner(EndProgramConfig(mode='fixed', start_factor=0.5), L).for_layer(-1)
     assert apply_start_program([0.003, 0.0635], 0.0, slow, U_MIN, U_MAX)[0] == U_MIN[0]
 

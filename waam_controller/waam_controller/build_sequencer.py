@@ -583,9 +583,11 @@ class BuildSequencer(Node):
                     prev: PreviousLayer) -> None:
         """The start program learns from the layer just recorded: the measured wall top
         before (the previous record, or the substrate) and after it at the record's
-        positions, and its measured width."""
+        positions, and its measured width; after a layer without any reading the program
+        stays as it is."""
         s = np.asarray(record.s, dtype=float)
-        before = np.zeros_like(s) if prev.empty or prev.is_substrate else prev.at(s)
+        before = (np.zeros_like(s) if prev.is_substrate
+                  else np.full_like(s, np.nan) if prev.empty else prev.at(s))
         rec = self.ends.update(layer, direction, s, before,
                                np.asarray(record.total_height, dtype=float),
                                np.asarray(record.width, dtype=float))

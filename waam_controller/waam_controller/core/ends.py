@@ -223,12 +223,18 @@ def start_multiplier(distance: float, start_factor: float, start_length: float) 
 def apply_start_program(u, distance: float, ends: Optional[LayerEnds], u_min, u_max,
                         u_before=None, max_increment=None) -> np.ndarray:
     """The command with the start program applied: v_T times m(d), held in [u_min, u_max]
-    and, where `u_before` (the command sent the period before) and `max_increment` are
-    given, within that rate limit of it.  v_W is left as it is."""
+    and, where `u_before` (the command sent the period before; at arc on the layer's start
+    input) and `max_increment` are given, within that rate limit of it, also past the
+    program's length, where the command returns to u at that rate.  v_W is left as it
+    is."""
     u = np.array(u, dtype=float)
-    if ends is None or ends.start_factor == 1.0 or distance >= ends.start_length:
+    if ends is None or ends.start_factor == 1.0:
         return u
-    v = u[0] * start_multiplier(distance, ends.start_factor, ends.start_length)
+    past = not distance < ends.start_length
+    if past and (u_before is None or max_increment is None):
+        return u
+    v = u[0] * (1.0 if past else start_multiplier(distance, ends.start_factor,
+                                                   ends.start_length))
     if u_before is not None and max_increment is not None:
         d = float(max_increment[0])
         v = min(max(v, float(u_before[0]) - d), float(u_before[0]) + d)

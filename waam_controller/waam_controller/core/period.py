@@ -20,8 +20,9 @@ prediction was made about), and:
    period;
 7. with an end program for the layer (`core.ends`), its start program turns u_k into the
    command sent: v_T times m(d) over the first millimetres from the arc-on point, held in
-   the box and within the rate limit of the command sent before (u_k itself stays the
-   strategy's, so the law goes on from its own decision).
+   the box and within the rate limit of the command sent before (at period 0 of u_{k-1},
+   the layer's start input), and back to u_k at that rate after the program (u_k itself
+   stays the strategy's, so the law goes on from its own decision).
 """
 from dataclasses import dataclass
 import math
@@ -167,8 +168,9 @@ class ControlPeriod:
         command = None
         if self.ends is not None:
             cfg = self.config
+            before = self.last_sent if self.last_sent is not None else u_prev
             command = apply_start_program(out.u, abs(float(s_now) - start), self.ends,
-                                          cfg.u_min, cfg.u_max, self.last_sent, cfg.du_max)
+                                          cfg.u_min, cfg.u_max, before, cfg.du_max)
         res = PeriodResult(k, float(s_now), float(s_target), u_prev, out, corr, command)
         if corr is not None and not res.fell_back:
             fb.record(float(s_target), res.predicted_model, corr)
