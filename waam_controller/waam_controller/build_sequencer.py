@@ -37,7 +37,8 @@ from waam_interfaces.srv import FineTune
 
 from waam_controller.core.measurements import geometry_problem
 from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
-from waam_controller.core.ends import END_MODES, EndLearner, EndProgramConfig
+from waam_controller.core.ends import (END_MODES, EndLearner, learn_start_program,
+                                       start_program_config)
 from waam_controller.core.strategies import MODEL_STRATEGIES, PLAN_STRATEGIES
 from waam_controller.core.targets import LayerPlanner, PreviousLayer
 
@@ -80,19 +81,16 @@ PARAMS = [
           'period boundary)', 1.0, 100.0),
     Param('stop_on_recorder_error', False, 'abort the build when the bag recorder reports '
           'a write error (false: the build goes on, the recorder resumes in a new bag)'),
-    Param('end_program', 'off', 'start program at every arc on: off, fixed (start_factor at '
-          'both ends) or learned layer to layer from the measured heights (core.ends)',
+    Param('end_program', 'off', 'start program at arc on: off, fixed or learned (core.ends)',
           choices=END_MODES),
-    Param('start_factor', 1.0, 'm_s, v_T multiplier at the arc-on point (> 1: less '
-          'deposit at the start), the first layer\'s when learned', 0.25, 4.0),
+    Param('start_factor', 1.0, 'm_s, v_T multiplier at arc on (the first one when learned)',
+          0.25, 4.0),
     Param('start_factor_range', [0.5, 2.0], '[min, max] of m_s (min <= 1 <= max)', 0.25, 4.0),
-    Param('start_length', 0.008, 'm, travel over which the multiplier returns to 1',
-          1e-4, 0.05),
+    Param('start_length', 0.008, 'm, travel over which m returns to 1', 1e-4, 0.05),
     Param('end_zone', 0.005, 'm, length at each wall end the learner measures', 1e-4, 0.02),
     Param('end_learning_gain', 0.5, 'learning gain of the start program', 1e-3, 1.0),
     Param('end_level_gain', 0.5, "share of an end's height step removed per layer", 0.0, 1.0),
-    Param('start_factor_max_change', 0.15, 'largest change of m_s from one layer to the '
-          'next at the same end', 1e-3, 3.75),
+    Param('start_factor_max_change', 0.15, 'largest change of m_s per layer', 1e-3, 3.75),
 ]
 
 #: s (wall), how often the publishers of the measurement topics are counted while geometry
@@ -100,29 +98,6 @@ PARAMS = [
 INTRUDER_CHECK_S = 0.1
 #: the measurement path: each topic has one publisher (the scanner, the profile processor)
 MEASUREMENT_TOPICS = ('bead_geometry', 'line_profile')
-
-
-def end_program_config(p: dict) -> EndProgramConfig:
-    """The start program of the parameters (no crater fill through the graph: the cell's
-    drivers carry the start program only); ParameterError naming a bad one."""
-    rng = tuple(p['start_factor_range'])
-    if len(rng) != 2 or not rng[0] <= 1.0 <= rng[1]:
-        raise ParameterError("parameter 'start_factor_range': value %r is not allowed; "
-                             "allowed: [min, max] with 0.25 <= min <= 1 <= max <= 4"
-                             % (list(rng),))
-    if not rng[0] <= p['start_factor'] <= rng[1]:
-        raise ParameterError("parameter 'start_factor': value %r is not allowed; allowed: "
-                             "within start_factor_range %r" % (p['start_factor'], list(rng)))
-    cfg = EndProgramConfig(mode=p['end_program'], crater_fill_time=0.0,
-                           crater_fill_time_max=0.0, start_factor=p['start_factor'],
-                           start_factor_range=rng, start_length=p['start_length'],
-                           zone=p['end_zone'], gain=p['end_learning_gain'],
-                           level_gain=p['end_level_gain'],
-                           max_change=(0.5, p['start_factor_max_change']))
-    try:
-        return cfg.validate()
-    except ValueError as err:
-        raise ParameterError('end program parameters: %s' % err)
 
 
 def check_goal(goal, ranges, defaults: Optional[dict] = None) -> Optional[str]:
@@ -181,7 +156,10 @@ class BuildSequencer(Node):
     def __init__(self, **kwargs):
         super().__init__('build_sequencer', **kwargs)
         self.p = declare_all(self, PARAMS)
-        self.end_config = end_program_config(self.p)
+        try:
+            self.end_config = start_program_config(self.p)
+        except ValueError as err:
+            raise ParameterError(str(err))
         self.ends: Optional[EndLearner] = None    # the build's, made at its start
         self._lock = threading.Lock()
         self.torch = None
@@ -579,29 +557,15 @@ class BuildSequencer(Node):
         goal_handle.succeed()
         return self._finish(result, stats, n_layers, True, 'built %d layers' % n_layers)
 
-    def _learn_ends(self, layer: int, direction: int, record: LayerRecord,
-                    prev: PreviousLayer) -> None:
-        """The start program learns from the layer just recorded: the measured wall top
-        before (the previous record, or the substrate) and after it at the record's
-        positions, and its measured width; after a layer without any reading the program
-        stays as it is."""
+    def _learn_ends(self, layer: int, direction: int, record: LayerRecord, prev) -> None:
+        """The start program learns from the layer just recorded (core.ends)."""
         s = np.asarray(record.s, dtype=float)
-        before = (np.zeros_like(s) if prev.is_substrate
-                  else np.full_like(s, np.nan) if prev.empty else prev.at(s))
-        rec = self.ends.update(layer, direction, s, before,
-                               np.asarray(record.total_height, dtype=float),
-                               np.asarray(record.width, dtype=float))
-        if rec is None:
-            return
-        if rec.get('frozen'):
-            self.get_logger().warn('layer %d: start program kept (%s)'
-                                   % (layer, rec.get('reason', 'frozen')))
-            return
-        end = 0 if direction > 0 else 1
-        self.get_logger().info(
-            'layer %d: start program at the %s end %.3f (its end %+.2f mm from the middle)'
-            % (layer, 's = 0' if end == 0 else 's = L', self.ends.start[end].value,
-               1e3 * rec['end%d' % end]['step_m']))
+        text = learn_start_program(self.ends, layer, direction, s,
+                                   None if prev.is_substrate else
+                                   (np.full_like(s, np.nan) if prev.empty else prev.at(s)),
+                                   record.total_height, record.width)
+        if text:
+            self.get_logger().info('layer %d: %s' % (layer, text))
 
     def _load_state(self, build_id: str):
         """The persisted state of an unfinished build with this id, or None."""

@@ -63,11 +63,12 @@ def test_model_start_input_and_horizon_stay_within_the_limits(models):
     from waam_model.core.fastpath import OnlinePredictor
     from waam_model.core.horizon import layer_input
     model, loglog = models
+    # a weak pull towards u* (0.01): the start input moves visibly from it
     res = simulate_build('rnn', model=model, loglog=loglog, n_layers=2, horizon=(0, 0),
-                         start_input='model')
+                         start_input='model', start_regularisation=0.01)
     u_min, u_max, du_max = (np.asarray(x) for x in (CFG.u_min, CFG.u_max, CFG.du_max))
     u0 = layer_input(OnlinePredictor.from_model(model), (0.0018, 0.0052), u_min, u_max,
-                     0.11, 0.1)
+                     0.11, 0.1, regularisation=0.01)
     assert not np.allclose(u0, CFG.u_nominal, rtol=0.05)
     first = res.layers[0].u[0]
     assert np.all(np.abs(first - u0) <= du_max + 1e-12)
@@ -272,8 +273,11 @@ def test_end_programs_are_applied_within_the_limits_and_learned_between_layers(m
     for a, b in zip(off.layers, fixed.layers):
         assert np.all(b.u >= u_min - 1e-12) and np.all(b.u <= u_max + 1e-12)
         assert np.all(np.abs(np.diff(b.u, axis=0)) <= du + 1e-12)
-    # the first layer starts on the same substrate: its first command, 1.5 times as fast
-    assert fixed.layers[0].u[0, 0] == pytest.approx(1.5 * off.layers[0].u[0, 0])
+    # the first layer starts on the same substrate: its first command 1.5 times as fast,
+    # within the rate limit of the layer's start input (u*)
+    assert fixed.layers[0].u[0, 0] == pytest.approx(min(1.5 * off.layers[0].u[0, 0],
+                                                        CFG.u_nominal[0] + du[0]))
+    assert fixed.layers[0].u[0, 0] > off.layers[0].u[0, 0]
     # constant inputs: the layers take as long; three crater fills of 1 s add 3 s
     base = simulate_build('baseline', n_layers=3)
     filled = simulate_build('baseline', n_layers=3,

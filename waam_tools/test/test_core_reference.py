@@ -380,7 +380,9 @@ def test_strategies_match_baseline(base, seed):
         fallback = ['hold', 'loglog'][rng.integers(2)]
         mode = ['good', 'good', 'raise', 'nan'][rng.integers(4)]
         cfg = ControllerConfig(vpd_band=band, alpha=alpha)
-        bcfg = base.qp.ControllerConfig(**cfg.to_dict())
+        # the reference has no input prior: it is off here (the paper's QP)
+        bcfg = base.qp.ControllerConfig(**{k: v for k, v in cfg.to_dict().items()
+                                           if k != 'input_prior'})
         tol = tolerance(cfg)
         if kind == 'scripted':
             qb = qc = ScriptedQP(cfg, rng)

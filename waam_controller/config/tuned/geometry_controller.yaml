@@ -23,6 +23,7 @@
     strategy: 'rnn'  # strategy used when the layer plan names none
     regularisation: [0.01, 0.1]  # Lambda = diag(l_vT, l_vW), dimensionless
     weights: [1.0, 2.0]  # W = diag(w_dh, w_w), dimensionless (tuned; the paper gives none)
+    input_prior: [0.0, 0.0]  # rho = [rho_vT, rho_vW], mm^2: cost of an input one box width from nominal_input (0: off, the paper's QP)
     max_increment: [0.002, 0.00423]  # m/s, |u_k - u_{k-1}| limit per step
     input_min: [0.002, 0.0212]  # m/s, lower bounds of [v_T, v_W]
     input_max: [0.015, 0.1058]  # m/s, upper bounds of [v_T, v_W]

@@ -186,6 +186,48 @@ class LayerEnds:
     crater_fill_feed_ratio: float
 
 
+def start_program_config(p: Mapping[str, Any]) -> EndProgramConfig:
+    """The start program of build_sequencer's parameters (the graph carries no crater
+    fill); ValueError naming a bad parameter and what is allowed."""
+    rng = tuple(p['start_factor_range'])
+    if len(rng) != 2 or not rng[0] <= 1.0 <= rng[1]:
+        raise ValueError("parameter 'start_factor_range': value %r is not allowed; allowed: "
+                         "[min, max] with 0.25 <= min <= 1 <= max <= 4" % (list(rng),))
+    if not rng[0] <= p['start_factor'] <= rng[1]:
+        raise ValueError("parameter 'start_factor': value %r is not allowed; allowed: "
+                         "within start_factor_range %r" % (p['start_factor'], list(rng)))
+    cfg = EndProgramConfig(mode=p['end_program'], crater_fill_time=0.0,
+                           crater_fill_time_max=0.0, start_factor=p['start_factor'],
+                           start_factor_range=rng, start_length=p['start_length'],
+                           zone=p['end_zone'], gain=p['end_learning_gain'],
+                           level_gain=p['end_level_gain'],
+                           max_change=(0.5, p['start_factor_max_change']))
+    try:
+        return cfg.validate()
+    except ValueError as err:
+        raise ValueError('end program parameters: %s' % err)
+
+
+def learn_start_program(learner: 'EndLearner', layer: int, direction: int, s, before,
+                        after, width) -> str:
+    """One update of `learner` from a layer record: the measured wall top `before` the
+    layer (None: the substrate; NaN where unread, and a previous layer without any reading
+    leaves the program as it is) and `after` it at the record's positions `s`, and its
+    width. Returns what it did, as a sentence for the log."""
+    s = np.asarray(s, dtype=float)
+    hb = np.zeros_like(s) if before is None else np.asarray(before, dtype=float)
+    rec = learner.update(layer, direction, s, hb, np.asarray(after, dtype=float),
+                         np.asarray(width, dtype=float))
+    if rec is None:
+        return ''
+    if rec.get('frozen'):
+        return 'start program kept (%s)' % rec.get('reason', 'frozen')
+    end = 0 if direction > 0 else 1
+    return ('start program at the %s end %.3f (its end %+.2f mm from the middle)'
+            % ('s = 0' if end == 0 else 's = L', learner.start[end].value,
+               1e3 * rec['end%d' % end]['step_m']))
+
+
 def check_start_program(start_factor, start_length) -> Optional[str]:
     """Why a layer plan's start program cannot be used (a sentence), or None: the
     start length l_s finite in [0, 0.05] m (0: no start program) and, with l_s > 0, the
