@@ -558,11 +558,10 @@ class BuildSequencer(Node):
         return self._finish(result, stats, n_layers, True, 'built %d layers' % n_layers)
 
     def _learn_ends(self, layer: int, direction: int, record: LayerRecord, prev) -> None:
-        """The start program learns from the layer just recorded (core.ends)."""
+        """The start program learns from the layer just recorded (core.ends); `prev.at`
+        gives 0 on the substrate and NaN after a layer without any reading."""
         s = np.asarray(record.s, dtype=float)
-        text = learn_start_program(self.ends, layer, direction, s,
-                                   None if prev.is_substrate else
-                                   (np.full_like(s, np.nan) if prev.empty else prev.at(s)),
+        text = learn_start_program(self.ends, layer, direction, s, prev.at(s),
                                    record.total_height, record.width)
         if text:
             self.get_logger().info('layer %d: %s' % (layer, text))

@@ -171,17 +171,11 @@ class GeometryController(Node):
             self._pending = None
             return
         why = check_plan(msg.path_length, msg.direction, msg.s, msg.target_height,
-                         msg.previous_height, msg.target_width)
+                         msg.previous_height, msg.target_width) or \
+            check_start_program(msg.start_factor, msg.start_length)
         if why is not None:
             # Refused, never applied: the controller stays idle for this layer (no command
             # from it), and a latched bad plan cannot crash-loop a restarted node.
-            self.get_logger().error('layer %d: layer plan refused: %s' % (msg.layer, why))
-            self.plan = None
-            self._pending = None
-            self._report_text('layer plan refused: ' + why, msg.layer)
-            return
-        why = check_start_program(msg.start_factor, msg.start_length)
-        if why is not None:
             self.get_logger().error('layer %d: layer plan refused: %s' % (msg.layer, why))
             self.plan = None
             self._pending = None

@@ -29,6 +29,13 @@ DEFAULT_EXCLUDE = ('/clock', '/rosout', '/parameter_events')
 DEFAULT_NAMESPACE = '/replay'
 
 
+def replay_namespace(namespace: str) -> str:
+    """'' for the recorded names ('' or '/'), else the absolute namespace; ValueError
+    naming what is allowed."""
+    from waam_tools.graph import check_namespace
+    return '' if namespace in ('', '/') else check_namespace(namespace)
+
+
 class BagError(ValueError):
     """The bag cannot be replayed (missing, truncated, no messages)."""
 
@@ -38,8 +45,10 @@ def message_class(type_name: str):
     return getattr(importlib.import_module('%s.%s' % (pkg, kind)), name)
 
 
-def plan_replay(path: str, topics=None, exclude=DEFAULT_EXCLUDE, remaps=None):
-    """Open the bag; return (reader, {topic: (out_topic, class, type)}, skipped dict)."""
+def plan_replay(path: str, topics=None, exclude=DEFAULT_EXCLUDE, remaps=None,
+                namespace: str = ''):
+    """Open the bag; return (reader, {topic: (out_topic, class, type)}, skipped dict);
+    `namespace` (absolute, or '') goes in front of every topic not remapped."""
     try:
         reader = open_bag(path)
     except READ_ERRORS as err:
@@ -58,7 +67,7 @@ def plan_replay(path: str, topics=None, exclude=DEFAULT_EXCLUDE, remaps=None):
         except (ImportError, AttributeError, ValueError):
             skipped[name] = 'unknown message type %s' % conn.msgtype
             continue
-        out = remaps.get(name, remaps.get(name.lstrip('/'), name))
+        out = remaps.get(name, remaps.get(name.lstrip('/'), namespace + name))
         plan[name] = (out, cls, conn.msgtype)
     return reader, plan, skipped
 
@@ -143,9 +152,8 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
     from rosgraph_msgs.msg import Clock
     from waam_common import qos
     from waam_common.stamps import to_stamp
-    from waam_tools.graph import check_namespace
-    ns = check_namespace(namespace) if namespace not in ('', '/') else ''
-    reader, plan, skipped = plan_replay(path, topics, remaps=remaps)
+    ns = replay_namespace(namespace)
+    reader, plan, skipped = plan_replay(path, topics, remaps=remaps, namespace=ns)
     for name, why in sorted(skipped.items()):
         log('replay: skipping %s (%s)' % (name, why))
     if not plan:
@@ -163,8 +171,6 @@ def replay(path: str, rate: float = 1.0, topics=None, remaps=None, loop: bool = 
                 'build %s is running in this graph: a replay would drive it with old data '
                 '(pass --into-live to play into it anyway, or run the replay in another '
                 'ROS domain or namespace)' % build)
-    plan = {t: (ns + out if ns and out.startswith('/') and out == t else out, cls, typ)
-            for t, (out, cls, typ) in plan.items()}
     pubs = {t: node.create_publisher(cls, out, _qos_of(reader, t))
             for t, (out, cls, _) in plan.items()}
     clock_pub = node.create_publisher(Clock, ns + '/clock', qos.CLOCK) if clock else None
@@ -247,23 +253,20 @@ def cmd_replay(args) -> int:
     if not args.match_timeout >= 0:
         print('waam replay: --match-timeout must be >= 0 s', file=sys.stderr)
         return 2
-    if args.namespace not in ('', '/'):
-        from waam_tools.graph import check_namespace
-        try:
-            check_namespace(args.namespace)
-        except ValueError as err:
-            print('waam replay: --namespace: %s' % err, file=sys.stderr)
-            return 2
+    try:
+        ns = replay_namespace(args.namespace)
+    except ValueError as err:
+        print('waam replay: --namespace: %s' % err, file=sys.stderr)
+        return 2
     try:
         n = replay(args.bag, args.rate, args.topics, remaps, args.loop, not args.no_clock,
                    match_timeout=args.match_timeout, into_live=args.into_live,
-                   namespace=args.namespace)
+                   namespace=ns)
     except LiveBuildError as err:
         print('waam replay: %s' % err, file=sys.stderr)
         return 1
     except BagError as err:
         print('waam replay: %s' % err, file=sys.stderr)
         return 1
-    print('replayed %d messages from %s%s' % (
-        n, args.bag, ' under %s' % args.namespace if args.namespace not in ('', '/') else ''))
+    print('replayed %d messages from %s%s' % (n, args.bag, ' under %s' % ns if ns else ''))
     return 0

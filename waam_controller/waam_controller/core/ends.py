@@ -141,8 +141,10 @@ class EndProgramConfig:
     def validate(self) -> 'EndProgramConfig':
         """Check every field; raise ValueError naming it and the allowed range."""
         def fail(name, value, allowed):
-            raise ValueError(f'EndProgramConfig.{name} = {value!r} is invalid; '
+            err = ValueError(f'EndProgramConfig.{name} = {value!r} is invalid; '
                              f'allowed: {allowed}')
+            err.field, err.value, err.allowed = name, value, allowed
+            raise err
 
         def number(name, lo, hi, lo_open=False):
             v = getattr(self, name)
@@ -157,11 +159,13 @@ class EndProgramConfig:
         number('crater_fill_time', 0.0, self.crater_fill_time_max)
         number('crater_fill_feed_ratio', 0.0, 1.0)
         r = self.start_factor_range
+        lo, hi = START_FACTOR_LIMITS
         if not (isinstance(r, tuple) and len(r) == 2 and all(math.isfinite(v) for v in r)
-                and 0.25 <= r[0] <= 1.0 <= r[1] <= 4.0):
-            fail('start_factor_range', r, 'two numbers, 0.25 <= min <= 1 <= max <= 4')
+                and lo <= r[0] <= 1.0 <= r[1] <= hi):
+            fail('start_factor_range', r, 'two numbers, %g <= min <= 1 <= max <= %g'
+                 % (lo, hi))
         number('start_factor', r[0], r[1])
-        number('start_length', 0.0, 0.05, lo_open=True)
+        number('start_length', 0.0, MAX_START_LENGTH, lo_open=True)
         number('zone', 0.0, 0.02, lo_open=True)
         number('gain', 0.0, 1.0, lo_open=True)
         number('level_gain', 0.0, 1.0)
@@ -186,37 +190,44 @@ class LayerEnds:
     crater_fill_feed_ratio: float
 
 
+#: build_sequencer parameter -> EndProgramConfig field of the start program it sets
+SEQUENCER_END_PARAMS = {
+    'end_program': 'mode', 'start_factor': 'start_factor',
+    'start_factor_range': 'start_factor_range', 'start_length': 'start_length',
+    'end_zone': 'zone', 'end_learning_gain': 'gain', 'end_level_gain': 'level_gain',
+    'start_factor_max_change': 'max_change',
+}
+
+
 def start_program_config(p: Mapping[str, Any]) -> EndProgramConfig:
     """The start program of build_sequencer's parameters (the graph carries no crater
-    fill); ValueError naming a bad parameter and what is allowed."""
-    rng = tuple(p['start_factor_range'])
-    if len(rng) != 2 or not rng[0] <= 1.0 <= rng[1]:
-        raise ValueError("parameter 'start_factor_range': value %r is not allowed; allowed: "
-                         "[min, max] with 0.25 <= min <= 1 <= max <= 4" % (list(rng),))
-    if not rng[0] <= p['start_factor'] <= rng[1]:
-        raise ValueError("parameter 'start_factor': value %r is not allowed; allowed: "
-                         "within start_factor_range %r" % (p['start_factor'], list(rng)))
+    fill), checked by :meth:`EndProgramConfig.validate`; ValueError naming the bad
+    parameter, its value and what is allowed."""
     cfg = EndProgramConfig(mode=p['end_program'], crater_fill_time=0.0,
                            crater_fill_time_max=0.0, start_factor=p['start_factor'],
-                           start_factor_range=rng, start_length=p['start_length'],
-                           zone=p['end_zone'], gain=p['end_learning_gain'],
-                           level_gain=p['end_level_gain'],
+                           start_factor_range=p['start_factor_range'],
+                           start_length=p['start_length'], zone=p['end_zone'],
+                           gain=p['end_learning_gain'], level_gain=p['end_level_gain'],
                            max_change=(0.5, p['start_factor_max_change']))
     try:
         return cfg.validate()
     except ValueError as err:
-        raise ValueError('end program parameters: %s' % err)
+        field = getattr(err, 'field', None)
+        name = {f: n for n, f in SEQUENCER_END_PARAMS.items()}.get(field)
+        if name is None:
+            raise
+        raise ValueError("parameter '%s': value %r is not allowed; allowed: %s"
+                         % (name, p[name], err.allowed)) from None
 
 
 def learn_start_program(learner: 'EndLearner', layer: int, direction: int, s, before,
                         after, width) -> str:
     """One update of `learner` from a layer record: the measured wall top `before` the
-    layer (None: the substrate; NaN where unread, and a previous layer without any reading
+    layer (0 on the substrate; NaN where unread: a previous layer without any reading
     leaves the program as it is) and `after` it at the record's positions `s`, and its
     width. Returns what it did, as a sentence for the log."""
-    s = np.asarray(s, dtype=float)
-    hb = np.zeros_like(s) if before is None else np.asarray(before, dtype=float)
-    rec = learner.update(layer, direction, s, hb, np.asarray(after, dtype=float),
+    rec = learner.update(layer, direction, np.asarray(s, dtype=float),
+                         np.asarray(before, dtype=float), np.asarray(after, dtype=float),
                          np.asarray(width, dtype=float))
     if rec is None:
         return ''

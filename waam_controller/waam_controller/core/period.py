@@ -175,5 +175,5 @@ class ControlPeriod:
         if corr is not None and not res.fell_back:
             fb.record(float(s_target), res.predicted_model, corr)
         self.last_u = out.u          # a fresh array of the step, not changed after
-        self.last_sent = np.array(res.sent, dtype=float)
+        self.last_sent = res.sent     # fresh arrays too (the step's, the program's)
         return res

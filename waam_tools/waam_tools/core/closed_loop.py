@@ -291,7 +291,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             st['layer'] = (layer, direction)
             st['rows'], st['fallbacks'] = [], 0
             st['ends'] = learner.for_layer(direction) if learner is not None else None
-            st['u_sent'], st['cf_feed'] = None, None
+            st['cf_feed'] = None
             s_map, h_map = plant.height_map()
             prev_layer = PreviousLayer(s_map, h_map, substrate=layer == 0)
             u_start = u_nom
@@ -332,7 +332,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                 c_now = tracker.vector(s_now).copy()
                 c_next = tracker.vector(s_next).copy()
             if k > 0:
-                predictor.advance(u_prev if st['u_sent'] is None else st['u_sent'], c_now)
+                predictor.advance(core.last_sent, c_now)   # the command sent in k-1
             prediction = predict_ahead(predictor, u_prev, c_next, st_h['h'])
         if fb is not None and prediction is not None:
             # the scanner's measurement `scanner_offset` behind the torch
@@ -348,8 +348,6 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         if res.fell_back:
             st['fallbacks'] += 1
         u = np.array(res.sent, dtype=float)
-        if st['ends'] is not None:
-            st['u_sent'] = u
         s_end = min(max(s_now + direction * float(u[0]) * period, 0.0), length)
         st['rows'].append((s_end, u, np.asarray(out.predicted_y, dtype=float),
                            np.asarray(out.y_target, dtype=float), c_next))
