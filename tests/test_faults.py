@@ -24,6 +24,7 @@ from test_graph_build import check_commands, read_bag, run_build  # noqa: E402
 from conftest import next_domain_id  # noqa: E402
 from waam_tools.graph import default_graph, Graph  # noqa: E402
 from waam_interfaces.action import BuildPart  # noqa: E402
+from waam_common.endpoints import UNNAMED  # noqa: E402
 
 
 def params_dir(tmp_path, package, name, **changes):
@@ -480,8 +481,11 @@ def test_a_second_publisher_on_process_command_stops_the_build_with_the_reason(g
     intruder = g.node.create_publisher(ProcessCommand, 'process_command', qos.CONTROL)
     t0 = time.monotonic()
     assert g.spin_until(lambda: arcs and not arcs[-1].arc_on, 30.0), 'the arc stayed on'
-    assert 'more than one publisher on process_command' in arcs[-1].reason, arcs[-1].reason
-    assert 'fault_client' in arcs[-1].reason
+    reason = arcs[-1].reason
+    assert 'more than one publisher on process_command' in reason, reason
+    # The arc goes off at once, so the intruder is named if the graph already names it.
+    assert 'geometry_controller' in reason and (
+        'fault_client' in reason or UNNAMED in reason), reason
     assert g.spin_until(result.done, 60.0), 'the goal got no result'
     r = result.result()
     assert r.status == 6, r.status          # GoalStatus.STATUS_ABORTED

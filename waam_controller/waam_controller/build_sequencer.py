@@ -25,6 +25,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import SetBool
 from waam_common import qos
+from waam_common.endpoints import publisher_names
 from waam_common.frames import PATH_FRAME
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
@@ -96,6 +97,7 @@ PARAMS = [
 #: s (wall), how often the publishers of the measurement topics are counted while geometry
 #: arrives
 INTRUDER_CHECK_S = 0.1
+NAME_WAIT_S = 0.5           # wall s for an intruder's name, with the arc off
 #: the measurement path: each topic has one publisher (the scanner, the profile processor)
 MEASUREMENT_TOPICS = ('bead_geometry', 'line_profile')
 
@@ -184,7 +186,7 @@ class BuildSequencer(Node):
         self.create_subscription(ModelInfo, 'active_model', self._on_model, qos.LATCHED)
         self.create_subscription(DiagnosticStatus, 'recorder_status', self._on_recorder,
                                  qos.LATCHED)
-        self._intruder = None       # a second publisher on a measurement topic, named
+        self._intruder = None       # the measurement topic with a second publisher
         self._recorder_error = None
         self._intruder_checked = 0.0
         self.foreign_geometry_publishers = 0
@@ -243,10 +245,12 @@ class BuildSequencer(Node):
         # latched: the recorder's state now (ERROR until it records again)
         self._recorder_error = msg.message if msg.level == DiagnosticStatus.ERROR else None
 
-    def _layer_stop(self) -> Optional[str]:
-        """Why the running layer must stop (None: it need not)."""
+    def _layer_stop(self, wait_s: float = 0.0) -> Optional[str]:
+        """Why the running layer must stop (None: it need not); an intruder is named as
+        the graph knows it, after up to `wait_s` s for its name (the arc is off then)."""
         if self._intruder is not None:
-            return self._intruder
+            return 'more than one publisher on %s (%s)' % (
+                self._intruder, ', '.join(publisher_names(self, self._intruder, wait_s)))
         if self.p['stop_on_recorder_error'] and self._recorder_error is not None:
             return 'bag recorder: %s' % self._recorder_error
         return None
@@ -262,9 +266,7 @@ class BuildSequencer(Node):
         for topic in MEASUREMENT_TOPICS:
             if self.count_publishers(topic) > 1:
                 self.foreign_geometry_publishers += 1
-                names = sorted(self._nodes_on(topic, publishers=True))
-                self._intruder = 'more than one publisher on %s (%s)' % (topic,
-                                                                         ', '.join(names))
+                self._intruder = topic
                 return
 
     def _on_geometry(self, msg):
@@ -490,9 +492,8 @@ class BuildSequencer(Node):
                                          goal_handle)
             if self._stopping:
                 return self._abort(goal_handle, result, stats, i, self._stopping)
-            if self._layer_stop() is not None:
-                return self._abort(goal_handle, result, stats, i,
-                                   'layer %d: %s' % (i, self._layer_stop()))
+            if (why := self._layer_stop(NAME_WAIT_S)) is not None:
+                return self._abort(goal_handle, result, stats, i, 'layer %d: %s' % (i, why))
             answer = self._arc(True) if ready else None
             if answer is None or not answer.success:
                 why = ('torch did not reach the layer start' if not ready else
@@ -509,9 +510,8 @@ class BuildSequencer(Node):
             self._arc(False)
             if self._stopping:
                 return self._abort(goal_handle, result, stats, i, self._stopping)
-            if self._layer_stop() is not None:
-                return self._abort(goal_handle, result, stats, i,
-                                   'layer %d: %s' % (i, self._layer_stop()))
+            if (why := self._layer_stop(NAME_WAIT_S)) is not None:
+                return self._abort(goal_handle, result, stats, i, 'layer %d: %s' % (i, why))
             if done and self._cut_short():
                 return self._abort(goal_handle, result, stats, i,
                                    'layer %d: arc off before the path end (%s)'

@@ -39,6 +39,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import SetBool
 from waam_common import qos
+from waam_common.endpoints import publisher_names
 from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param, ParameterError
 from waam_common.stamps import sec_to_ns, to_ns, to_stamp
@@ -363,9 +364,7 @@ class CellSim(Node):
         if self.count_publishers('process_command') <= 1:
             return
         self.foreign_commanders += 1
-        topic = self.resolve_topic_name('process_command')
-        names = sorted('%s/%s' % (i.node_namespace.rstrip('/'), i.node_name)
-                       for i in self.get_publishers_info_by_topic(topic))
+        names = publisher_names(self, 'process_command')    # no wait: the arc goes off
         self._stop_arc('more than one publisher on process_command (%s)' % ', '.join(names))
 
     def _apply(self, cmd: ProcessCommand) -> None:
