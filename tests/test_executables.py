@@ -51,6 +51,8 @@ BAD = [
     ('waam_controller', 'build_sequencer', 'dwell:=fast', 'dwell', 'wrong type'),
     ('waam_controller', 'build_sequencer', 'start_factor_range:=[1.2, 2.0]',
      'start_factor_range', 'not allowed'),
+    ('waam_controller', 'build_sequencer', 'interpass_dwell:=[60.0, 10.0]',
+     'interpass_dwell', 'not allowed'),
     ('waam_scanner', 'profile_processor', 'no_such_key:=1', 'no_such_key', 'unknown'),
     ('waam_model', 'model_adapter', 'max_sensitivity_ratio:=0.5', 'max_sensitivity_ratio',
      'not allowed'),

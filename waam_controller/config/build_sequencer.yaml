@@ -28,3 +28,5 @@
     end_learning_gain: 0.5  # learning gain of the start program
     end_level_gain: 0.5  # share of an end's height step removed per layer
     start_factor_max_change: 0.15  # largest change of m_s from one layer to the next at the same end
+    interpass_temperature: 0.0  # degC; > 0: the interpass wait (each layer after the first starts when the interpass_temperature reading at its start point is at or below this, and the goal's dwell is not used); 0: the fixed dwell
+    interpass_dwell: [10.0, 300.0]  # s, [least, longest] wait between layers under the interpass wait

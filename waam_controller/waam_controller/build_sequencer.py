@@ -38,6 +38,9 @@ from waam_interfaces.srv import FineTune
 
 from waam_controller.core.measurements import geometry_problem
 from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
+from waam_controller.core.goals import check_goal
+from waam_controller.core.interpass import (InterpassConfig, MAX_TEMPERATURE, may_start,
+                                             window)
 from waam_controller.core.ends import (END_MODES, EndLearner, learn_start_program,
                                        start_program_config)
 from waam_controller.core.strategies import MODEL_STRATEGIES, PLAN_STRATEGIES
@@ -92,6 +95,11 @@ PARAMS = [
     Param('end_learning_gain', 0.5, 'learning gain of the start program', 1e-3, 1.0),
     Param('end_level_gain', 0.5, "share of an end's height step removed per layer", 0.0, 1.0),
     Param('start_factor_max_change', 0.15, 'largest change of m_s per layer', 1e-3, 3.75),
+    Param('interpass_temperature', 0.0, 'degC, interpass wait: a layer starts when the '
+          'interpass_temperature reading at its start point is at or below this (0: the '
+          'fixed dwell)', 0.0, MAX_TEMPERATURE),
+    Param('interpass_dwell', [10.0, 300.0], 's, [least, longest] wait between layers under '
+          'the interpass wait', 0.0, 86400.0),
 ]
 
 #: s (wall), how often the publishers of the measurement topics are counted while geometry
@@ -100,50 +108,6 @@ INTRUDER_CHECK_S = 0.1
 NAME_WAIT_S = 0.5           # wall s for an intruder's name, with the arc off
 #: the measurement path: each topic has one publisher (the scanner, the profile processor)
 MEASUREMENT_TOPICS = ('bead_geometry', 'line_profile')
-
-
-def check_goal(goal, ranges, defaults: Optional[dict] = None) -> Optional[str]:
-    """Why a build_part goal cannot be built (a sentence naming the field), or None.
-
-    Every given field (non-zero; ``dwell`` non-negative) must lie in the range of the
-    parameter it overrides (``ranges``: name -> (lo, hi)); program speeds must be finite
-    and within (0, 1] m/s, fractions within [0, 1].
-    """
-    for field in ('length', 'target_width', 'target_height', 'layer_height', 'dwell'):
-        v = float(getattr(goal, field))
-        if field == 'dwell' and v < 0.0 and math.isfinite(v):
-            continue  # negative: the parameter, as the action defines it
-        if field != 'dwell' and v == 0.0:
-            continue
-        lo, hi = ranges[field]
-        if not (math.isfinite(v) and lo <= v <= hi):
-            return '%s = %r is outside [%g, %g]' % (field, v, lo, hi)
-    lo, hi = ranges['n_layers']
-    if goal.n_layers > hi:
-        return 'n_layers = %d is above %d' % (goal.n_layers, hi)
-    # the layers the plan derives (target height over layer height, the parameters where
-    # the goal leaves them 0) are held to the same limit
-    d = defaults or {}
-    height = float(goal.target_height) or float(d.get('target_height', 0.0))
-    layer_h = float(goal.layer_height) or float(d.get('layer_height', 0.0))
-    if height > 0.0 and layer_h > 0.0 and math.ceil(height / layer_h - 1e-9) > hi:
-        return ('target_height / layer_height = %g / %g m is %d layers, above %d'
-                % (height, layer_h, math.ceil(height / layer_h - 1e-9), hi))
-    if goal.strategy and goal.strategy not in STRATEGIES:
-        return 'unknown strategy %r' % goal.strategy
-    if goal.strategy == 'program':
-        n = len(goal.program_layer)
-        if n == 0 or not (len(goal.program_fraction) == len(goal.program_torch_speed)
-                          == len(goal.program_wire_feed_rate) == n):
-            return 'a program needs equal-length program_* arrays'
-        speeds = np.concatenate([np.asarray(goal.program_torch_speed, dtype=float),
-                                 np.asarray(goal.program_wire_feed_rate, dtype=float)])
-        if not np.all(np.isfinite(speeds)) or np.any(speeds <= 0.0) or np.any(speeds > 1.0):
-            return 'program speeds must be finite and within (0, 1] m/s'
-        f = np.asarray(goal.program_fraction, dtype=float)
-        if not np.all(np.isfinite(f)) or np.any(f < 0.0) or np.any(f > 1.0):
-            return 'program fractions must be within [0, 1]'
-    return None
 
 
 #: The parameter ranges a goal's fields are checked against.
@@ -160,7 +124,10 @@ class BuildSequencer(Node):
         self.p = declare_all(self, PARAMS)
         try:
             self.end_config = start_program_config(self.p)
-        except ValueError as err:
+            self.interpass = InterpassConfig(self.p['interpass_temperature'],
+                                             *self.p['interpass_dwell'])
+            self.interpass.validate()
+        except (ValueError, TypeError) as err:
             raise ParameterError(str(err))
         self.ends: Optional[EndLearner] = None    # the build's, made at its start
         self._lock = threading.Lock()
@@ -183,6 +150,9 @@ class BuildSequencer(Node):
                                (WireFeedState, 'wire_feed_state', self._on_feed),
                                (Temperature, 'temperature_proxy', self._on_temp)):
             self.create_subscription(cls, topic, cb, qos.CONTROL_RECORD)
+        self._interpass = []        # (stamp s, degC) of the interpass readings of a wait
+        self.create_subscription(Temperature, 'interpass_temperature', self._on_interpass,
+                                 qos.CONTROL)
         self.create_subscription(ModelInfo, 'active_model', self._on_model, qos.LATCHED)
         self.create_subscription(DiagnosticStatus, 'recorder_status', self._on_recorder,
                                  qos.LATCHED)
@@ -296,6 +266,20 @@ class BuildSequencer(Node):
         if self._recording and msg.layer == self._layer and msg.period > 0:
             with self._lock:
                 self._applied[msg.period - 1] = msg.applied
+
+    def _may_start(self, plan: LayerPlan):
+        """(whether the layer of `plan` may start now, the interpass reading it starts on)."""
+        if plan.interpass_temperature <= 0.0:
+            return self.now() >= plan.start_time, math.nan
+        with self._lock:
+            readings = list(self._interpass)
+        return may_start(self.now(), plan.start_time, plan.start_deadline,
+                         plan.interpass_temperature, readings)
+
+    def _on_interpass(self, msg):
+        with self._lock:
+            self._interpass = (self._interpass + [(to_ns(msg.header.stamp) * 1e-9,
+                                                   float(msg.temperature))])[-10:]
 
     def _on_temp(self, msg):
         # kept with its stamp and assigned to the layer by it in _record: whether the
@@ -430,7 +414,8 @@ class BuildSequencer(Node):
         grid[-1] = length
         prev = PreviousLayer.substrate()
         result = BuildPart.Result()
-        start_time = self._period_ceil(self.now() + 0.5)
+        start_time = deadline = self._period_ceil(self.now() + 0.5)
+        t_prev, t_first = math.nan, math.nan
         stats = []
         first = 0
         saved = self._load_state(build_id)
@@ -473,7 +458,9 @@ class BuildSequencer(Node):
                 plan.start_factor, plan.start_length = le.start_factor, le.start_length
             else:
                 plan.start_factor, plan.start_length = 1.0, 0.0
-            plan.start_time = start_time
+            plan.start_time, plan.start_deadline = start_time, deadline
+            plan.interpass_temperature = (self.interpass.temperature
+                                          if self.interpass.active and i > first else 0.0)
             plan.active = True
             with self._lock:
                 self._layer = i
@@ -483,13 +470,16 @@ class BuildSequencer(Node):
             self._end_stamp = None
             self._intruder = None
             self._recording = True
+            self._interpass = []
             self._plan_pub.publish(plan)
             start = 0.0 if direction > 0 else length
             ready = self._wait(lambda: self.torch is not None and self.torch.layer == i
                                and abs(self.torch.s - start) < 1e-4 and not self.torch.moving,
                                p['service_timeout'], goal_handle)
-            ready = ready and self._wait(lambda: self.now() >= start_time, p['layer_timeout'],
+            ready = ready and self._wait(lambda: self._may_start(plan)[0], p['layer_timeout'],
                                          goal_handle)
+            t_ip, t_start = self._may_start(plan)[1], self.now()
+            t_first = t_first if math.isfinite(t_first) else t_start
             if self._stopping:
                 return self._abort(goal_handle, result, stats, i, self._stopping)
             if (why := self._layer_stop(NAME_WAIT_S)) is not None:
@@ -533,10 +523,13 @@ class BuildSequencer(Node):
                        p['last_geometry_wait'])
             self._recording = False
             record, st = self._record(i, direction, length, strategy,
-                                      (sec_to_ns(start_time), sec_to_ns(t_off)))
+                                      (sec_to_ns(t_start), sec_to_ns(t_off)))
             record.build_id = build_id
             self._record_pub.publish(record)
+            st.dwell, st.start_temperature = t_start - t_prev, t_ip
             stats.append(st)
+            t_prev = result.build_time = t_off
+            result.build_time -= t_first
             if self.ends is not None:
                 self._learn_ends(i, direction, record, prev)
             prev = PreviousLayer(record.s, record.total_height)
@@ -546,7 +539,7 @@ class BuildSequencer(Node):
             goal_handle.publish_feedback(fb)
             if strategy == 'rnn_adaptive' and i + 1 < n_layers:
                 self._fine_tune(i)
-            start_time = self._period_ceil(t_off + dwell)
+            start_time, deadline = window(t_off, dwell, self.interpass, self._period_ceil)
             if self._stopping:
                 return self._abort(goal_handle, result, stats, i + 1, self._stopping)
             if goal_handle.is_cancel_requested:

@@ -21,4 +21,11 @@ float64 start_factor          # 1, start program: v_T times 1 + (start_factor - 
 float64 start_length          # m, in [0, 0.05]; 0: no start program
 float64 start_time            # s, clock time at which the layer is to start (arc on); a
                               # simulator does not run its clock past it before arc on
+float64 interpass_temperature # degC, interpass wait (0: none): from start_time on, the
+                              # layer starts at the first whole second of the wait at which
+                              # the interpass_temperature reading at its start point is at or
+                              # below this, at the latest at start_deadline; a simulator
+                              # steps its clock by 1 s from start_time, publishing the
+                              # reading, and stands at the first reading at or below it
+float64 start_deadline        # s, clock time of the latest start under the interpass wait
 bool active                   # false: build finished or aborted, controller goes idle

@@ -12,3 +12,7 @@ float64 dh_prediction_mae     # m, mean |dh - dh predicted| (NaN when no predict
 float64 w_prediction_mae      # m, mean |w - w predicted| (NaN when no prediction)
 float64 temperature_sd        # degC, SD of the temperature proxy over the layer (NaN if none)
 uint32 fallback_count         # control periods in which the controller fell back
+float64 dwell                 # s, clock time from the end of the previous layer to this
+                              # layer's arc on (NaN for the first layer of a build)
+float64 start_temperature     # degC, interpass reading at the start point when the layer
+                              # started under the interpass wait (NaN otherwise)

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from waam_sim_hw.core.plans import plan_problem
+from waam_sim_hw.core.plans import interpass_problem, plan_problem
 
 pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -23,6 +23,15 @@ def test_plan_fields_are_checked():
                        ((True, 0.0, 11.0, 1), 'path_length'),
                        ((True, 0.0, 0.11, 0), 'direction')):
         assert word in plan_problem(*args)
+    assert interpass_problem(0.0, 10.0, math.nan) == ''      # no wait: the deadline unread
+    assert interpass_problem(250.0, 10.0, 310.0) == ''
+    for args, word in (((math.nan, 10.0, 310.0), 'interpass_temperature'),
+                       ((-5.0, 10.0, 310.0), 'interpass_temperature'),
+                       ((1600.0, 10.0, 310.0), 'interpass_temperature'),
+                       ((250.0, 10.0, 5.0), 'start_deadline'),
+                       ((250.0, 10.0, math.inf), 'start_deadline'),
+                       ((250.0, 10.0, 1e6), 'start_deadline')):
+        assert word in interpass_problem(*args), args
 
 
 def _plan(build, layer=0, active=True, **kw):
@@ -43,7 +52,9 @@ def test_cell_sim_refuses_bad_plans_and_plans_of_another_build(ros):
     plan = fake.create_publisher(LayerPlan, 'layer_plan', qos.LATCHED)
     assert ros.spin_until(lambda: plan.get_subscription_count() > 0, 10.0)
     for bad in (dict(start_time=math.nan), dict(start_time=math.inf),
-                dict(path_length=math.nan), dict(direction=0)):
+                dict(path_length=math.nan), dict(direction=0),
+                dict(interpass_temperature=math.nan),
+                dict(interpass_temperature=250.0, start_time=10.0, start_deadline=5.0)):
         n = cell.refused_plans
         plan.publish(_plan('bad', **bad))
         assert ros.spin_until(lambda: cell.refused_plans > n, 10.0), bad

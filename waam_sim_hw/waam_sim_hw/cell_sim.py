@@ -48,7 +48,8 @@ from waam_interfaces.msg import (ArcState, BeadGeometry, LayerPlan, ProcessComma
 from waam_scanner.line_scanner import LineScanner
 
 from waam_sim_hw.core import protocol
-from waam_sim_hw.core.plans import plan_problem
+from waam_sim_hw.core.build import INTERPASS_STEP_S
+from waam_sim_hw.core.plans import interpass_problem, plan_problem
 from waam_sim_hw.core.watchdog import CommandWatchdog
 from waam_sim_hw.power_source import PowerSource
 from waam_sim_hw.robot_streaming import RobotStreaming
@@ -161,6 +162,9 @@ class CellSim(Node):
         self._hold_ns = None            # do not pass this time before arc on (layer start)
         self._build_active = False      # a layer plan of a running build is out
         self._post_layer = False        # the hold is the end-of-layer one (fine steps)
+        self._interpass = None          # (T_ip degC, deadline ns, start s, direction)
+        self._interpass_read_ns = None  # clock time of the last interpass reading
+        self._interpass_hot = False
         self._clock_msg = None
         self._clock_wall = 0.0
 
@@ -168,6 +172,8 @@ class CellSim(Node):
         self._temp_pub = self.create_publisher(Temperature, 'temperature_proxy',
                                                qos.CONTROL_RECORD)
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', qos.CONTROL)
+        self._interpass_pub = self.create_publisher(Temperature, 'interpass_temperature',
+                                                    qos.CONTROL)
         self.create_subscription(ProcessCommand, 'process_command', self._on_command,
                                  qos.CONTROL)
         self.create_subscription(LayerPlan, 'layer_plan', self._on_plan, qos.LATCHED)
@@ -204,7 +210,9 @@ class CellSim(Node):
                 return 'an end of build %r while build %r runs' % (msg.build_id[:64],
                                                                    self.build_id)
             return ''
-        why = plan_problem(msg.active, msg.start_time, msg.path_length, msg.direction)
+        why = (plan_problem(msg.active, msg.start_time, msg.path_length, msg.direction)
+               or interpass_problem(msg.interpass_temperature, msg.start_time,
+                                    msg.start_deadline))
         if why:
             return why
         if self._foreign_build(msg):
@@ -244,8 +252,15 @@ class CellSim(Node):
             self.plant.start_layer(msg.layer, 1 if msg.direction >= 0 else -1)
             start = sec_to_ns(msg.start_time)
             self._hold_ns = start if start > self.k * self.period_ns else None
+            self._interpass = None if msg.interpass_temperature <= 0.0 else (
+                msg.interpass_temperature, sec_to_ns(msg.start_deadline),
+                0.0 if msg.direction >= 0 else msg.path_length, 1 if msg.direction >= 0 else -1)
+            self._interpass_read_ns = None
+            if self._interpass is not None:     # a wait always reads, even one due already
+                self._hold_ns = max(start, self.k * self.period_ns)
         else:
             self._hold_ns = None
+            self._interpass = None
         self._post_layer = False
 
     def _on_pause(self, request, response):
@@ -280,6 +295,8 @@ class CellSim(Node):
                 return
             if self._hold_ns is not None and not self.power.arc_on:
                 if self.k * self.period_ns >= self._hold_ns:
+                    if self._interpass_wait():
+                        continue  # the layer waits a step more for its start point to cool
                     self._refresh_clock()
                     return  # the layer is due to start: the clock waits for arc on
             elif self._hold_ns is not None:
@@ -423,6 +440,27 @@ class CellSim(Node):
             self.k += n
             return
         self.k += 1
+
+    def _interpass_wait(self) -> bool:
+        """At the held start of a layer under the interpass wait: publish the reading at its
+        start point once per step; True when the start moves a step on (the reading is above
+        T_ip, or not a number, and the deadline is not reached)."""
+        if self._interpass is None:
+            return False
+        t_ip, deadline_ns, s_start, direction = self._interpass
+        now_ns = self.k * self.period_ns
+        if self._interpass_read_ns != now_ns:
+            self._interpass_read_ns = now_ns
+            m = Temperature()
+            m.header.stamp = to_stamp(now_ns * 1e-9)
+            m.header.frame_id = 'thermal_camera'
+            m.temperature = float(self.plant.temperature_proxy(s_start, direction))
+            self._interpass_pub.publish(m)
+            self._interpass_hot = not m.temperature <= t_ip
+        if self._interpass_hot and now_ns < deadline_ns:
+            self._hold_ns = min(now_ns + sec_to_ns(INTERPASS_STEP_S), deadline_ns)
+            return True
+        return False
 
     def _idle_periods(self) -> int:
         """Control periods the next idle step spans: one right after a layer (the last

@@ -22,6 +22,8 @@ class LayerStatistics:
     w_prediction_mae: float
     temperature_sd: float
     fallback_count: int
+    dwell: float = math.nan                 # s, from the previous layer's end to arc on
+    start_temperature: float = math.nan     # degC, interpass reading at the layer start
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -19,10 +19,13 @@ SI units. Nothing here imports ROS.
 """
 import math
 
-__all__ = ['MAX_PATH_M', 'MAX_START_TIME_S', 'plan_problem']
+__all__ = ['MAX_INTERPASS_WAIT_S', 'MAX_INTERPASS_TEMPERATURE', 'MAX_PATH_M',
+           'MAX_START_TIME_S', 'interpass_problem', 'plan_problem']
 
 MAX_START_TIME_S = 1.0e9   # s, latest layer start a plan may name (about 31 years)
 MAX_PATH_M = 10.0          # m, longest layer path a plan may give
+MAX_INTERPASS_TEMPERATURE = 1500.0    # degC, largest interpass temperature a plan may name
+MAX_INTERPASS_WAIT_S = 86400.0        # s, longest interpass wait (start_deadline - start_time)
 
 
 def plan_problem(active: bool, start_time: float, path_length: float, direction: int) -> str:
@@ -36,4 +39,18 @@ def plan_problem(active: bool, start_time: float, path_length: float, direction:
         return 'path_length %r m is outside [0, %g] m' % (path_length, MAX_PATH_M)
     if direction not in (1, -1):
         return 'direction %r is not +1 or -1' % (direction,)
+    return ''
+
+
+def interpass_problem(interpass_temperature: float, start_time: float,
+                      start_deadline: float) -> str:
+    """Why the cell cannot take a plan's interpass wait (a sentence), or ''. 0: no wait."""
+    t = interpass_temperature
+    if not (math.isfinite(t) and 0.0 <= t <= MAX_INTERPASS_TEMPERATURE):
+        return 'interpass_temperature %r degC is outside [0, %g] degC' % (
+            t, MAX_INTERPASS_TEMPERATURE)
+    if t > 0.0 and not (math.isfinite(start_deadline) and
+                        start_time <= start_deadline <= start_time + MAX_INTERPASS_WAIT_S):
+        return ('start_deadline %r s is outside [start_time, start_time + %g] s'
+                % (start_deadline, MAX_INTERPASS_WAIT_S))
     return ''
