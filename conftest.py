@@ -1,18 +1,40 @@
 """Test isolation shared by every test folder: each pytest run gets DDS domains of its own
 and discovery limited to this host, so runs side by side never hear each other."""
+import collections
+import fcntl
 import itertools
 import os
+import tempfile
 
 import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-# Domains 1..100 are drawn per pytest run from the process id; each request takes the next one.
+# Domains 1..100 are drawn per pytest run from the process id; each request takes the next
+# one that no other run holds: a run holds a lock on each of its last HELD domains (its
+# lingering processes may still be on them), so two runs side by side never share one.
 _BASE = 1 + (os.getpid() * 7) % 90
 _COUNTER = itertools.count()
+_LOCKS = os.path.join(tempfile.gettempdir(), 'waam-ros-domains')
+HELD = 4
+_HELD = collections.deque()
 
 
 def next_domain_id() -> int:
-    return 1 + (_BASE + next(_COUNTER)) % 100
+    os.makedirs(_LOCKS, exist_ok=True)
+    for _ in range(100):
+        domain = 1 + (_BASE + next(_COUNTER)) % 100
+        f = open(os.path.join(_LOCKS, '%d.lock' % domain), 'w')
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()       # another run is on it
+            continue
+        _HELD.append(f)
+        while len(_HELD) > HELD:
+            _HELD.popleft().close()
+        return domain
+    raise RuntimeError('no free ROS domain in 1..100 (%s): too many test runs side by side'
+                       % _LOCKS)
 
 
 _BASELINE_BUILD = []

@@ -13,7 +13,7 @@ from rclpy.action import ActionClient  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), 'helpers'))
-from procs import Proc  # noqa: E402
+from procs import alive as proc_alive, Proc  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -89,7 +89,7 @@ def test_bringup_turns_the_arc_off_and_ends_the_goal_before_it_kills(domain_id, 
         code = p.proc.wait(60.0)
         assert code == (1 if stop == 'kill_controller' else 0), (code, p.output()[-3000:])
         # the sequencer ended on its own, after its goodbye, not by SIGKILL
-        assert not sequencer.is_running() or sequencer.status() == psutil.STATUS_ZOMBIE
+        assert not proc_alive(sequencer)
         assert 'build_sequencer with status -9' not in p.output()
         assert "'build_sequencer': -9" not in p.output(), p.output()[-3000:]
     finally:

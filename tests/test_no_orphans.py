@@ -8,7 +8,7 @@ import psutil
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), 'helpers'))
-from procs import Proc  # noqa: E402
+from procs import alive as proc_alive, Proc  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -33,7 +33,7 @@ def _bringup(domain_id, tmp_path):
 def _gone_within(procs, seconds):
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        alive = [q for q in procs if q.is_running() and q.status() != psutil.STATUS_ZOMBIE]
+        alive = [q for q in procs if proc_alive(q)]
         if not alive:
             return []
         time.sleep(0.1)

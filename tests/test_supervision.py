@@ -9,7 +9,7 @@ import psutil
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), 'helpers'))
-from procs import Proc  # noqa: E402
+from procs import alive as proc_alive, Proc  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -30,6 +30,6 @@ def test_a_node_that_exits_cleanly_stops_the_bringup(domain_id, tmp_path):
         out = p.output()
         assert 'a node exited' in out and 'profile_processor with status 0' in out, out[-2000:]
         time.sleep(1.0)
-        assert not [c for c in kids if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+        assert not [c for c in kids if proc_alive(c)]
     finally:
         p.close()

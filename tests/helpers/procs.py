@@ -5,6 +5,16 @@ import subprocess
 import time
 
 
+def alive(proc) -> bool:
+    """A psutil.Process still running and not a zombie; one that ends while it is looked at
+    is gone."""
+    import psutil
+    try:
+        return proc.is_running() and proc.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
 def ros_env(domain_id: int) -> dict:
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)

@@ -172,5 +172,6 @@ def _one_goal(node, client, goal, args):
         'wall_time': time.monotonic() - t0,
         'mean_height_sd': r.mean_height_sd, 'mean_width_sd': r.mean_width_sd,
         'mean_height_sd_ex': r.mean_height_sd_ex, 'mean_width_sd_ex': r.mean_width_sd_ex,
+        'build_time': r.build_time,
         'layers': [{f: getattr(st, f) for f in fields} for st in r.layers],
     }

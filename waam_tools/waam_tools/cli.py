@@ -134,13 +134,15 @@ def _show_traffic(seconds: float, namespace: str = '') -> int:
 
 
 def print_layer_table(layers, out=sys.stdout) -> None:
-    out.write('layer dir  h_sd[mm] w_sd[mm] h_sd_ex  w_sd_ex  dh[mm]  w[mm]  fallbacks\n')
+    out.write('layer dir  h_sd[mm] w_sd[mm] h_sd_ex  w_sd_ex  dh[mm]  w[mm]  fallbacks '
+              'dwell[s]\n')
     for st in layers:
-        out.write('%5d %3d  %8s %8s %8s %8s %7s %6s %6d\n' % (
+        dwell = st.get('dwell', math.nan)
+        out.write('%5d %3d  %8s %8s %8s %8s %7s %6s %6d %9s\n' % (
             st['layer'], st['direction'], _fmt(st['height_sd']), _fmt(st['width_sd']),
             _fmt(st['height_sd_ex']), _fmt(st['width_sd_ex']),
             _fmt(st['mean_layer_height'], digits=2), _fmt(st['mean_width'], digits=2),
-            st['fallback_count']))
+            st['fallback_count'], '-' if math.isnan(dwell) else '%.1f' % dwell))
 
 
 def cmd_build(args) -> int:
@@ -157,10 +159,10 @@ def cmd_build(args) -> int:
         return 1
     layers = result['layers']
     print_layer_table(layers)
-    print('mean height SD %s mm, width SD %s mm (edges excluded: %s, %s mm); %s'
-          % (_fmt(result['mean_height_sd']), _fmt(result['mean_width_sd']),
-             _fmt(result['mean_height_sd_ex']), _fmt(result['mean_width_sd_ex']),
-             result['message']))
+    print('mean height SD %s mm, width SD %s mm (edges excluded: %s, %s mm); build time '
+          '%.0f s; %s' % (_fmt(result['mean_height_sd']), _fmt(result['mean_width_sd']),
+                          _fmt(result['mean_height_sd_ex']), _fmt(result['mean_width_sd_ex']),
+                          result['build_time'], result['message']))
     result['exit_statuses'] = codes
     result['run_dir'] = run_dir
     result['bag'] = overrides_bag(args, run_dir)
@@ -303,14 +305,14 @@ def cmd_experiment(args) -> int:
 
 def print_sd_table(results, out=sys.stdout) -> None:
     """The paper's Table of layer-averaged height and width SD (mm), one row per build."""
-    out.write('%-14s %8s %8s %10s %10s %7s %7s\n' % ('strategy', 'height', 'width',
-                                                    'height(EX)', 'width(EX)', 'layers',
-                                                    'wall[s]'))
+    out.write('%-14s %8s %8s %10s %10s %7s %8s %7s\n' % ('strategy', 'height', 'width',
+                                                        'height(EX)', 'width(EX)', 'layers',
+                                                        'build[s]', 'wall[s]'))
     for r in results:
-        out.write('%-14s %8s %8s %10s %10s %7d %7.0f\n' % (
+        out.write('%-14s %8s %8s %10s %10s %7d %8.0f %7.0f\n' % (
             r['strategy'], _fmt(r['mean_height_sd']), _fmt(r['mean_width_sd']),
             _fmt(r['mean_height_sd_ex']), _fmt(r['mean_width_sd_ex']), r['layers_done'],
-            r['wall_time']))
+            r.get('build_time', float('nan')), r['wall_time']))
 
 
 def _graph_args(p):
