@@ -26,7 +26,8 @@ def layer_record(store, q, stamp_s=1):
         layer=q.layer, direction=q.direction, height_sd=0.0, width_sd=0.0, height_sd_ex=0.0,
         width_sd_ex=0.0, edge_exclusion=0.0, mean_layer_height=float(np.nanmean(q.y[:, 0])),
         mean_width=float(np.nanmean(q.y[:, 1])), dh_prediction_mae=np.nan,
-        w_prediction_mae=np.nan, temperature_sd=np.nan, fallback_count=0)
+        w_prediction_mae=np.nan, temperature_sd=np.nan, fallback_count=0, dwell=np.nan,
+        start_temperature=np.nan)
     header = t['std_msgs/msg/Header'](
         stamp=t['builtin_interfaces/msg/Time'](sec=stamp_s, nanosec=0), frame_id='world')
     return t[RECORD](
