@@ -17,6 +17,7 @@ from conftest import next_domain_id  # noqa: E402
 from waam_common.bag_types import waam_typestore  # noqa: E402
 
 U_MIN, U_MAX = np.array([0.002, 0.0212]), np.array([0.015, 0.1058])
+MODE_CRATER_FILL = 4        # ProcessCommand.MODE_CRATER_FILL
 DU_MAX = np.array([0.002, 0.00423])
 
 
@@ -50,6 +51,15 @@ def check_commands(topics, strategy):
     for layer, ms in by_layer.items():
         ms.sort(key=lambda m: m.period)
         assert [m.period for m in ms] == list(range(len(ms))), 'a period without command'
+        # a crater fill (the torch standing at the path end) ends the layer: v_T 0, v_W at
+        # most the layer's last and within the box
+        fill = [m for m in ms if m.mode == MODE_CRATER_FILL]
+        ms = ms[:len(ms) - len(fill)]
+        assert all(m.mode != MODE_CRATER_FILL for m in ms), 'fill mid-layer'
+        if fill:
+            assert all(m.torch_speed == 0.0 for m in fill)
+            v = np.array([m.wire_feed_rate for m in fill])
+            assert np.all(v >= U_MIN[1] - 1e-12) and np.all(v <= ms[-1].wire_feed_rate + 1e-12)
         u = np.array([[m.torch_speed, m.wire_feed_rate] for m in ms])
         assert np.all(np.isfinite(u))
         assert np.all(u >= U_MIN - 1e-12) and np.all(u <= U_MAX + 1e-12)

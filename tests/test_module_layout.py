@@ -184,3 +184,14 @@ def test_the_cycle_check_sees_a_cycle(tmp_path):
     assert find_cycles(graph) == [['waam_demo.a', 'waam_demo.b', 'waam_demo.sub.d']]
     (tmp_path / 'pkg/waam_demo/sub/d.py').write_text('def g():\n    from ..a import f\n')
     assert find_cycles(import_graph(modules)) == []
+
+
+def test_test_files_have_unique_names():
+    """pytest imports the test files of every folder by their basename (rootdir-relative
+    conftest, no packages): two test files of one name cannot run in one session."""
+    names = {}
+    for p in tracked_py_files():
+        base = os.path.basename(p)
+        if base.startswith('test_') and ('/test/' in '/' + p or p.startswith('tests/')):
+            names.setdefault(base, []).append(p)
+    assert not {b: ps for b, ps in names.items() if len(ps) > 1}

@@ -20,7 +20,11 @@
     state_file: ''  # JSON file where the build state is kept after every layer; a restarted sequencer given the same build_id resumes from it ("": off)
     control_rate: 10.0  # Hz, control periods per second (layer starts on a period boundary)
     stop_on_recorder_error: false  # abort the build when the bag recorder reports a write error (false: the build goes on, the recorder resumes in a new bag)
-    end_program: 'off'  # start program at every arc on: off, fixed (start_factor at both ends) or learned layer to layer from the measured heights (core.ends)
+    end_program: 'off'  # end programs, the start program at every arc on and the crater fill at every arc off: off, fixed (start_factor and crater_fill_time at both ends) or learned layer to layer from the measured heights (core.ends)
+    crater_fill_time: 0.0  # s, t_cf: the robot program holds the torch at the path end this long with the arc on before the run-out (the first layer's when learned)
+    crater_fill_time_max: 3.0  # s, longest crater fill (the arc-on time at rest; 0: no crater fill)
+    crater_fill_feed_ratio: 1.0  # v_W of the fill over the layer's last commanded v_W (the controller holds it at v_W,min or above)
+    crater_fill_max_change: 0.5  # s, largest change of t_cf from one layer to the next at the same end
     start_factor: 1.0  # m_s, v_T multiplier at the arc-on point (> 1: less deposit at the start), the first layer's when learned
     start_factor_range: [0.5, 2.0]  # [min, max] of m_s (min <= 1 <= max)
     start_length: 0.008  # m, travel over which the multiplier returns to 1

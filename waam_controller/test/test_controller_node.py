@@ -201,7 +201,10 @@ def test_period_zero_waits_longer_only_for_an_announced_model(ros, announced):
     {'direction': 3}, {'target_width': float('nan')},
     {'start_length': 0.06}, {'start_length': float('nan')}, {'start_length': -0.001},
     {'start_length': 0.008, 'start_factor': 5.0},
-    {'start_length': 0.008, 'start_factor': float('inf')}])
+    {'start_length': 0.008, 'start_factor': float('inf')},
+    {'crater_fill_time': 11.0}, {'crater_fill_time': float('nan')},
+    {'crater_fill_time': -1.0}, {'crater_fill_time': 2.0, 'crater_fill_feed_ratio': 1.5},
+    {'crater_fill_time': 2.0, 'crater_fill_feed_ratio': float('nan')}])
 def test_hostile_layer_plan_is_refused_and_the_node_lives_on(ros, bad):
     rig = Rig(ros, 'rnn', {})
     grid = np.linspace(0.0, 0.11, 221)
@@ -218,6 +221,37 @@ def test_hostile_layer_plan_is_refused_and_the_node_lives_on(ros, bad):
     rig.plan.publish(LayerPlan(**good))      # a good plan afterwards is used
     ros.spin_for(0.2)
     assert rig.node.plan is not None and rig.node.plan.layer == 1
+
+
+@pytest.mark.parametrize('ratio, feed', [(0.5, 0.5 * 0.0635), (0.1, 0.0212)])
+def test_the_crater_fill_stands_the_torch_at_a_bounded_feed(ros, ratio, feed):
+    """While the robot reports the plan's crater fill, each boundary is answered with v_T
+    0 and the fill's v_W: the ratio of the layer's last command, at least v_W,min, chosen
+    once (it does not shrink period by period); no control step, no QP."""
+    rig = Rig(ros, 'baseline', {})
+    grid = np.linspace(0.0, 0.11, 221)
+    rig.plan.publish(LayerPlan(build_id='t', strategy='baseline', layer=0, n_layers=1,
+                               direction=1, path_length=0.11, target_width=0.0052,
+                               s=grid.tolist(), target_height=[0.0018] * 221,
+                               previous_height=[0.0] * 221, active=True,
+                               crater_fill_time=2.0, crater_fill_feed_ratio=ratio))
+    assert ros.spin_until(lambda: rig.node.plan is not None
+                          and rig.node.plan.crater_fill_time == 2.0, 5.0)
+    for k in range(3):
+        assert rig.period(k).mode == ProcessCommand.MODE_NOMINAL
+    steps = len(rig.steps)
+    for k in range(3, 8):
+        rig.torch.publish(TorchState(s=0.11, direction=1, path_length=0.11, moving=False,
+                                     crater_fill=True))
+        ros.spin_for(0.01)
+        rig.wfs.publish(WireFeedState(header=Header(stamp=to_stamp(k * 0.1)), period=k,
+                                      arc_on=True, applied=rig.cmds[-1].wire_feed_rate))
+        n = len(rig.cmds)
+        assert ros.spin_until(lambda: len(rig.cmds) > n, 5.0)
+        c = rig.cmds[-1]
+        assert c.mode == ProcessCommand.MODE_CRATER_FILL and c.period == k and c.arc_on
+        assert c.torch_speed == 0.0 and c.wire_feed_rate == pytest.approx(feed, rel=1e-9)
+    assert len(rig.steps) == steps
 
 
 def test_height_only_model_gives_height_only_control(ros):

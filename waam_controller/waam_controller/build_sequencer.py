@@ -9,9 +9,7 @@ the layer (`layer_record`), give feedback, and wait the inter-layer time on the 
 wait and waits until the prediction node runs the new version. Cancel turns the arc off at
 once and deactivates the plan.
 """
-import json
 import math
-import os
 import threading
 import time
 import uuid
@@ -38,11 +36,12 @@ from waam_interfaces.srv import FineTune
 
 from waam_controller.core.measurements import geometry_problem
 from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
+from waam_controller.core.build_state import load_state, save_state
 from waam_controller.core.goals import check_goal
 from waam_controller.core.interpass import (InterpassConfig, MAX_TEMPERATURE, may_start,
                                              window)
-from waam_controller.core.ends import (END_MODES, EndLearner, learn_start_program,
-                                       start_program_config)
+from waam_controller.core.ends import (END_MODES, EndLearner, learn_end_programs,
+                                       MAX_CRATER_FILL_TIME, sequencer_end_config)
 from waam_controller.core.strategies import MODEL_STRATEGIES, PLAN_STRATEGIES
 from waam_controller.core.targets import LayerPlanner, PreviousLayer
 
@@ -85,8 +84,15 @@ PARAMS = [
           'period boundary)', 1.0, 100.0),
     Param('stop_on_recorder_error', False, 'abort the build when the bag recorder reports '
           'a write error (false: the build goes on, the recorder resumes in a new bag)'),
-    Param('end_program', 'off', 'start program at arc on: off, fixed or learned (core.ends)',
-          choices=END_MODES),
+    Param('end_program', 'off', 'end programs (the start program at arc on, the crater fill '
+          'at arc off): off, fixed or learned (core.ends)', choices=END_MODES),
+    Param('crater_fill_time', 0.0, 's, t_cf at arc off (the first one when learned), at '
+          'most crater_fill_time_max', 0.0, MAX_CRATER_FILL_TIME),
+    Param('crater_fill_time_max', 3.0, 's, longest crater fill (0: none)', 0.0,
+          MAX_CRATER_FILL_TIME),
+    Param('crater_fill_feed_ratio', 1.0, "v_W of the fill over the layer's last v_W", 0.0, 1.0),
+    Param('crater_fill_max_change', 0.5, 's, largest change of t_cf per layer', 1e-3,
+          MAX_CRATER_FILL_TIME),
     Param('start_factor', 1.0, 'm_s, v_T multiplier at arc on (the first one when learned)',
           0.25, 4.0),
     Param('start_factor_range', [0.5, 2.0], '[min, max] of m_s (min <= 1 <= max)', 0.25, 4.0),
@@ -123,7 +129,7 @@ class BuildSequencer(Node):
         super().__init__('build_sequencer', **kwargs)
         self.p = declare_all(self, PARAMS)
         try:
-            self.end_config = start_program_config(self.p)
+            self.end_config = sequencer_end_config(self.p)
             self.interpass = InterpassConfig(self.p['interpass_temperature'],
                                              *self.p['interpass_dwell'])
             self.interpass.validate()
@@ -456,6 +462,8 @@ class BuildSequencer(Node):
             le = self.ends.for_layer(direction) if self.ends is not None else None
             if le is not None:
                 plan.start_factor, plan.start_length = le.start_factor, le.start_length
+                plan.crater_fill_time = le.crater_fill_time
+                plan.crater_fill_feed_ratio = le.crater_fill_feed_ratio
             else:
                 plan.start_factor, plan.start_length = 1.0, 0.0
             plan.start_time, plan.start_deadline = start_time, deadline
@@ -531,7 +539,7 @@ class BuildSequencer(Node):
             t_prev = result.build_time = t_off
             result.build_time -= t_first
             if self.ends is not None:
-                self._learn_ends(i, direction, record, prev)
+                self._learn_ends(i, direction, record, prev, le)
             prev = PreviousLayer(record.s, record.total_height)
             self._save_state(build_id, strategy, i + 1, n_layers, record, stats)
             fb = BuildPart.Feedback()
@@ -550,43 +558,32 @@ class BuildSequencer(Node):
         goal_handle.succeed()
         return self._finish(result, stats, n_layers, True, 'built %d layers' % n_layers)
 
-    def _learn_ends(self, layer: int, direction: int, record: LayerRecord, prev) -> None:
-        """The start program learns from the layer just recorded (core.ends); `prev.at`
-        gives 0 on the substrate and NaN after a layer without any reading."""
+    def _learn_ends(self, layer: int, direction: int, record: LayerRecord, prev, le) -> None:
+        """The end programs learn from the layer just recorded (core.ends); `prev.at`
+        gives 0 on the substrate and NaN after a layer without any reading. The crater
+        fill's feed is taken as its ratio of the layer's last commanded v_W."""
         s = np.asarray(record.s, dtype=float)
-        text = learn_start_program(self.ends, layer, direction, s, prev.at(s),
-                                   record.total_height, record.width)
+        v_w = np.asarray(record.wire_feed_rate, dtype=float)
+        feed = le.crater_fill_feed_ratio * float(v_w[-1]) if le and v_w.size else None
+        text = learn_end_programs(self.ends, layer, direction, s, prev.at(s),
+                                  record.total_height, record.width, crater_feed=feed)
         if text:
             self.get_logger().info('layer %d: %s' % (layer, text))
 
     def _load_state(self, build_id: str):
         """The persisted state of an unfinished build with this id, or None."""
-        path = self.p['state_file']
-        if not path or not os.path.exists(path):
-            return None
-        try:
-            with open(path) as f:
-                state = json.load(f)
-        except (OSError, ValueError) as err:
-            self.get_logger().warn('ignoring unreadable state file %s: %s' % (path, err))
-            return None
-        if state.get('build_id') != build_id or state['layers_done'] >= state['n_layers']:
-            return None
+        state, why = load_state(self.p['state_file'], build_id)
+        if why:
+            self.get_logger().warn(why)
         return state
 
     def _save_state(self, build_id, strategy, layers_done, n_layers, record, stats) -> None:
-        """Write the build state atomically (a crash leaves the old or the new file)."""
-        path = self.p['state_file']
-        if not path:
-            return
-        state = {'build_id': build_id, 'strategy': strategy, 'layers_done': layers_done,
-                 'n_layers': n_layers, 'model_version': record.model_version,
-                 'previous_s': list(record.s), 'previous_height': list(record.total_height),
-                 'stats': [x.as_dict() for x in stats]}
-        tmp = path + '.tmp'
-        with open(tmp, 'w') as f:
-            json.dump(state, f)
-        os.replace(tmp, path)
+        if self.p['state_file']:
+            save_state(self.p['state_file'], {
+                'build_id': build_id, 'strategy': strategy, 'layers_done': layers_done,
+                'n_layers': n_layers, 'model_version': record.model_version,
+                'previous_s': list(record.s), 'previous_height': list(record.total_height),
+                'stats': [x.as_dict() for x in stats]})
 
     def _period_ceil(self, t: float) -> float:
         """The first control-period boundary at or after t (s)."""

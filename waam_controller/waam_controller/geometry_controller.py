@@ -38,7 +38,8 @@ from waam_model.core.horizon import MAX_HORIZON as MAX_TARGET_HORIZON
 from waam_model.core.loglog import LogLogModel
 from waam_model.defaults import DEFAULT_LOGLOG, resolve
 
-from waam_controller.core.ends import check_start_program, plan_start_program
+from waam_controller.core.ends import (check_crater_fill, check_start_program, fill_feed,
+                                       plan_start_program)
 from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
 from waam_controller.core.period import ControlPeriod
 from waam_controller.core.qp import ControllerConfig
@@ -135,6 +136,7 @@ class GeometryController(Node):
         self._predictions = {}
         self._pending = None
         self._early = None
+        self._fill_feed = None      # m/s, v_W of the running layer's crater fill, once begun
         self._model_seen = False
         self._announced = None          # the ModelInfo a prediction node announced
         # the period's glue (u_{k-1}, layer start, target position, feedback), shared with
@@ -172,7 +174,8 @@ class GeometryController(Node):
             return
         why = check_plan(msg.path_length, msg.direction, msg.s, msg.target_height,
                          msg.previous_height, msg.target_width) or \
-            check_start_program(msg.start_factor, msg.start_length)
+            check_start_program(msg.start_factor, msg.start_length) or \
+            check_crater_fill(msg.crater_fill_time, msg.crater_fill_feed_ratio)
         if why is not None:
             # Refused, never applied: the controller stays idle for this layer (no command
             # from it), and a latched bad plan cannot crash-loop a restarted node.
@@ -187,6 +190,7 @@ class GeometryController(Node):
                                     % (name, self.default_strategy))
             name = self.default_strategy
         self.plan = msg
+        self._fill_feed = None
         self.prev = PreviousLayer(msg.s, msg.previous_height, substrate=msg.layer == 0)
         self.target_s = np.asarray(msg.s, dtype=float)
         self.target_h = np.asarray(msg.target_height, dtype=float)
@@ -329,6 +333,8 @@ class GeometryController(Node):
             age = (t_ns - max(self._predictions)) * 1e-9
         for queued in drain(self._torch_sub, 100):  # a torch state queued behind this tick
             self.torch = queued
+        if self._in_crater_fill(plan):
+            return self._fill(t_ns, k, plan)
         s_now = self.torch.s if self.torch is not None else (
             0.0 if plan.direction >= 0 else plan.path_length)
         res = self.core.step(
@@ -369,6 +375,28 @@ class GeometryController(Node):
         if fell_back:
             self.fallbacks[out.reason.value] = self.fallbacks.get(out.reason.value, 0) + 1
             self._report(step)
+
+    def _in_crater_fill(self, plan: LayerPlan) -> bool:
+        t = self.torch
+        return (plan.crater_fill_time > 0.0 and t is not None and t.crater_fill
+                and t.layer == plan.layer)
+
+    def _fill(self, t_ns: int, k: int, plan: LayerPlan) -> None:
+        """A period of the crater fill: the torch stands (v_T 0), v_W the fill's, chosen
+        once from the layer's last command (core.ends.fill_feed: within [v_W,min, that
+        v_W]); no QP, no control step."""
+        if self._fill_feed is None:
+            last = self.core.last_sent
+            self._fill_feed = fill_feed(plan.crater_fill_feed_ratio,
+                                        float(last[1]) if last is not None else math.nan,
+                                        float(self.config.u_min[1]))
+        cmd = ProcessCommand(torch_speed=0.0, wire_feed_rate=float(self._fill_feed),
+                             arc_on=True, layer=plan.layer, period=k,
+                             direction=1 if plan.direction >= 0 else -1,
+                             mode=ProcessCommand.MODE_CRATER_FILL)
+        cmd.header.stamp = to_stamp(t_ns * 1e-9)
+        cmd.header.frame_id = PATH_FRAME
+        self._cmd_pub.publish(cmd)
 
     def _check_mask(self, pred: ModelPrediction) -> None:
         mask = tuple(not bool(x) for x in pred.output_not_predicted)

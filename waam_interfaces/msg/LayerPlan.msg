@@ -19,6 +19,11 @@ float64 start_factor          # 1, start program: v_T times 1 + (start_factor - 
                               # start_length) over the first start_length of travel (d:
                               # from the arc-on point), in [0.25, 4]
 float64 start_length          # m, in [0, 0.05]; 0: no start program
+float64 crater_fill_time      # s, crater fill at arc off, in [0, 10]: the robot program
+                              # holds the torch at the path end this long with the arc on,
+                              # then runs out and turns the arc off; 0: none
+float64 crater_fill_feed_ratio  # 1, in [0, 1]: the fill's v_W over the layer's last
+                              # commanded v_W (the controller holds it at v_W,min or above)
 float64 start_time            # s, clock time at which the layer is to start (arc on); a
                               # simulator does not run its clock past it before arc on
 float64 interpass_temperature # degC, interpass wait (0: none): from start_time on, the

@@ -4,6 +4,8 @@ uint8 MODE_NOMINAL=0          # the selected strategy produced this command
 uint8 MODE_FALLBACK_HOLD=1    # a fault was detected: last safe command held
 uint8 MODE_FALLBACK_LOGLOG=2  # a fault was detected: static log-log inversion used
 uint8 MODE_IDLE=3             # no layer in progress (arc off, torch parked)
+uint8 MODE_CRATER_FILL=4      # the crater fill at the path end: torch_speed 0 (the torch
+                              # stands), wire_feed_rate the fill's v_W
 
 std_msgs/Header header        # stamp: start t_k of the control period k the command is for
 float64 torch_speed           # m/s, torch travel speed v_T along the path (>= 0)

@@ -9,3 +9,5 @@ float64 commanded_speed       # m/s, torch speed setpoint the robot is tracking 
 float64 path_length           # m, length L of the layer path
 bool moving                   # true while the torch moves along the layer path
 bool at_path_end              # true once the torch reached the end of the layer path
+bool crater_fill              # true while the torch stands at the path end for the layer
+                              # plan's crater fill (the arc still on)

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from waam_sim_hw.core.plans import interpass_problem, plan_problem
+from waam_sim_hw.core.plans import crater_fill_problem, interpass_problem, plan_problem
 
 pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -32,6 +32,11 @@ def test_plan_fields_are_checked():
                        ((250.0, 10.0, math.inf), 'start_deadline'),
                        ((250.0, 10.0, 1e6), 'start_deadline')):
         assert word in interpass_problem(*args), args
+    assert crater_fill_problem(0.0, math.nan) == '' and crater_fill_problem(10.0, 1.0) == ''
+    for args, word in (((10.5, 1.0), 'crater_fill_time'), ((math.inf, 1.0), 'crater_fill_time'),
+                       ((-0.1, 1.0), 'crater_fill_time'), ((2.0, 1.1), 'crater_fill_feed_ratio'),
+                       ((2.0, math.nan), 'crater_fill_feed_ratio')):
+        assert word in crater_fill_problem(*args), args
 
 
 def _plan(build, layer=0, active=True, **kw):
@@ -54,7 +59,9 @@ def test_cell_sim_refuses_bad_plans_and_plans_of_another_build(ros):
     for bad in (dict(start_time=math.nan), dict(start_time=math.inf),
                 dict(path_length=math.nan), dict(direction=0),
                 dict(interpass_temperature=math.nan),
-                dict(interpass_temperature=250.0, start_time=10.0, start_deadline=5.0)):
+                dict(interpass_temperature=250.0, start_time=10.0, start_deadline=5.0),
+                dict(crater_fill_time=11.0), dict(crater_fill_time=2.0,
+                                                  crater_fill_feed_ratio=math.nan)):
         n = cell.refused_plans
         plan.publish(_plan('bad', **bad))
         assert ros.spin_until(lambda: cell.refused_plans > n, 10.0), bad

@@ -49,7 +49,7 @@ from waam_scanner.line_scanner import LineScanner
 
 from waam_sim_hw.core import protocol
 from waam_sim_hw.core.build import INTERPASS_STEP_S
-from waam_sim_hw.core.plans import interpass_problem, plan_problem
+from waam_sim_hw.core.plans import crater_fill_problem, interpass_problem, plan_problem
 from waam_sim_hw.core.watchdog import CommandWatchdog
 from waam_sim_hw.power_source import PowerSource
 from waam_sim_hw.robot_streaming import RobotStreaming
@@ -212,7 +212,8 @@ class CellSim(Node):
             return ''
         why = (plan_problem(msg.active, msg.start_time, msg.path_length, msg.direction)
                or interpass_problem(msg.interpass_temperature, msg.start_time,
-                                    msg.start_deadline))
+                                    msg.start_deadline)
+               or crater_fill_problem(msg.crater_fill_time, msg.crater_fill_feed_ratio))
         if why:
             return why
         if self._foreign_build(msg):

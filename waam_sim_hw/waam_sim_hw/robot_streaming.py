@@ -22,7 +22,7 @@ from waam_common.node_main import run_node
 from waam_common.params import declare_all, Param
 from waam_interfaces.msg import LayerPlan, ProcessCommand, TorchState
 
-from waam_sim_hw.core.plans import plan_problem
+from waam_sim_hw.core.plans import crater_fill_problem, plan_problem
 from waam_sim_hw.core.robot import RobotParams, SimRobot
 from waam_sim_hw.core.watchdog import CommandWatchdog
 
@@ -63,6 +63,8 @@ class RobotStreaming(Node):
         self.runout_speed = p['runout_speed']
         self.runout_left = 0.0
         self.runout_done = 0.0
+        self.crater_fill_time = 0.0     # s, of the layer plan
+        self.fill_left = 0.0            # s, of the crater fill under way
         self.layer = 0
         self.layer_active = False
         self.rejected_commands = 0
@@ -90,7 +92,9 @@ class RobotStreaming(Node):
     def on_plan(self, msg: LayerPlan) -> None:
         """Position the torch at the start of the planned layer (arc off)."""
         if not self._driven:    # cell_sim checks the plans it passes on
-            why = plan_problem(msg.active, msg.start_time, msg.path_length, msg.direction)
+            why = (plan_problem(msg.active, msg.start_time, msg.path_length, msg.direction)
+                   or (msg.active and crater_fill_problem(msg.crater_fill_time,
+                                                          msg.crater_fill_feed_ratio)))
             if not why and self.layer_active and msg.build_id != self._build_id and (
                     self.robot.speed > 0.0 or self.count_publishers('layer_plan') > 1):
                 why = 'a plan of build %r while build %r runs' % (msg.build_id[:64],
@@ -108,7 +112,8 @@ class RobotStreaming(Node):
             self.robot.params.length = msg.path_length
         self.layer = msg.layer
         self.layer_active = True
-        self.runout_left = self.runout_done = 0.0
+        self.runout_left = self.runout_done = self.fill_left = 0.0
+        self.crater_fill_time = msg.crater_fill_time
         self.robot.start_layer(msg.layer, 1 if msg.direction >= 0 else -1)
 
     def on_command(self, msg: ProcessCommand) -> None:
@@ -121,12 +126,18 @@ class RobotStreaming(Node):
             return
         if not self._driven:
             self.watchdog.commanded(self.get_clock().now().nanoseconds, time.monotonic_ns())
-        moving = self.layer_active and msg.arc_on and msg.layer == self.layer
+        moving = (self.layer_active and msg.arc_on and msg.layer == self.layer
+                  and not self.in_crater_fill)
         self.robot.set_speed(min(v, self.robot.params.max_speed) if moving else 0.0)
 
     @property
     def in_runout(self) -> bool:
         return self.runout_left > 0.0
+
+    @property
+    def in_crater_fill(self) -> bool:
+        """The torch stands at the path end for the plan's crater fill (arc still on)."""
+        return self.fill_left > 0.0
 
     @property
     def s(self) -> float:
@@ -136,9 +147,17 @@ class RobotStreaming(Node):
     @property
     def layer_finished(self) -> bool:
         """True once the path end and the run-out after it have been reached."""
-        return self.robot.at_end and self.runout_left <= 0.0 and self.layer_active
+        return (self.robot.at_end and self.runout_left <= 0.0 and self.fill_left <= 0.0
+                and self.layer_active)
 
     def advance(self, dt: float) -> None:
+        if self.fill_left > 0.0:
+            # the crater fill: the torch stands at the path end; the run-out follows
+            self.fill_left -= dt
+            if self.fill_left < 0.5 * dt:
+                self.fill_left = 0.0
+                self.runout_left = self.runout_length
+            return
         if self.runout_left > 0.0:
             ds = min(self.runout_speed * dt, self.runout_left)
             self.runout_left -= ds
@@ -148,7 +167,10 @@ class RobotStreaming(Node):
         self.robot.step(dt)
         if self.robot.at_end and not was_at_end and self.layer_active:
             self.robot.set_speed(0.0)
-            self.runout_left = self.runout_length
+            if self.crater_fill_time > 0.0:
+                self.fill_left = self.crater_fill_time
+            else:
+                self.runout_left = self.runout_length
 
     def publish_state(self, stamp, force: bool = False, joints: bool = True) -> None:
         """Publish torch_state every `torch_state_rate` (or if forced) and, unless `joints` is
@@ -180,6 +202,7 @@ class RobotStreaming(Node):
         m.path_length = r.params.length
         m.moving = m.speed > 1e-6
         m.at_path_end = self.layer_finished
+        m.crater_fill = self.in_crater_fill
         self._state_pub.publish(m)
 
     def _watch(self) -> None:

@@ -66,6 +66,7 @@ __all__ = ['END_MODES', 'END_PARAMS', 'EndProgramConfig', 'LayerEnds', 'EndLearn
 #: bounds of a start program carried by a layer plan (the config's own are inside them)
 START_FACTOR_LIMITS = (0.25, 4.0)
 MAX_START_LENGTH = 0.05
+MAX_CRATER_FILL_TIME = 10.0     # s, the longest arc-on time at rest a plan may ask for
 
 END_MODES = ('off', 'fixed', 'learned')
 
@@ -155,7 +156,7 @@ class EndProgramConfig:
 
         if self.mode not in END_MODES:
             fail('mode', self.mode, ', '.join(END_MODES))
-        number('crater_fill_time_max', 0.0, 10.0)
+        number('crater_fill_time_max', 0.0, MAX_CRATER_FILL_TIME)
         number('crater_fill_time', 0.0, self.crater_fill_time_max)
         number('crater_fill_feed_ratio', 0.0, 1.0)
         r = self.start_factor_range
@@ -190,25 +191,30 @@ class LayerEnds:
     crater_fill_feed_ratio: float
 
 
-#: build_sequencer parameter -> EndProgramConfig field of the start program it sets
+#: build_sequencer parameter -> EndProgramConfig field of the end program it sets
 SEQUENCER_END_PARAMS = {
     'end_program': 'mode', 'start_factor': 'start_factor',
     'start_factor_range': 'start_factor_range', 'start_length': 'start_length',
     'end_zone': 'zone', 'end_learning_gain': 'gain', 'end_level_gain': 'level_gain',
-    'start_factor_max_change': 'max_change',
+    'start_factor_max_change': 'max_change', 'crater_fill_time': 'crater_fill_time',
+    'crater_fill_time_max': 'crater_fill_time_max',
+    'crater_fill_feed_ratio': 'crater_fill_feed_ratio',
 }
 
 
-def start_program_config(p: Mapping[str, Any]) -> EndProgramConfig:
-    """The start program of build_sequencer's parameters (the graph carries no crater
-    fill), checked by :meth:`EndProgramConfig.validate`; ValueError naming the bad
-    parameter, its value and what is allowed."""
-    cfg = EndProgramConfig(mode=p['end_program'], crater_fill_time=0.0,
-                           crater_fill_time_max=0.0, start_factor=p['start_factor'],
+def sequencer_end_config(p: Mapping[str, Any]) -> EndProgramConfig:
+    """The end programs of build_sequencer's parameters, checked by
+    :meth:`EndProgramConfig.validate`; ValueError naming the bad parameter, its value and
+    what is allowed."""
+    cfg = EndProgramConfig(mode=p['end_program'], crater_fill_time=p['crater_fill_time'],
+                           crater_fill_time_max=p['crater_fill_time_max'],
+                           crater_fill_feed_ratio=p['crater_fill_feed_ratio'],
+                           start_factor=p['start_factor'],
                            start_factor_range=p['start_factor_range'],
                            start_length=p['start_length'], zone=p['end_zone'],
                            gain=p['end_learning_gain'], level_gain=p['end_level_gain'],
-                           max_change=(0.5, p['start_factor_max_change']))
+                           max_change=(p['crater_fill_max_change'],
+                                       p['start_factor_max_change']))
     try:
         return cfg.validate()
     except ValueError as err:
@@ -220,23 +226,27 @@ def start_program_config(p: Mapping[str, Any]) -> EndProgramConfig:
                          % (name, p[name], err.allowed)) from None
 
 
-def learn_start_program(learner: 'EndLearner', layer: int, direction: int, s, before,
-                        after, width) -> str:
+def learn_end_programs(learner: 'EndLearner', layer: int, direction: int, s, before,
+                       after, width, crater_feed: Optional[float] = None) -> str:
     """One update of `learner` from a layer record: the measured wall top `before` the
     layer (0 on the substrate; NaN where unread: a previous layer without any reading
-    leaves the program as it is) and `after` it at the record's positions `s`, and its
-    width. Returns what it did, as a sentence for the log."""
+    leaves the programs as they are) and `after` it at the record's positions `s`, its
+    width, and the wire feed of its crater fill [m/s] (None: the crater fill is not
+    learned). Returns what it did, as a sentence for the log."""
     rec = learner.update(layer, direction, np.asarray(s, dtype=float),
                          np.asarray(before, dtype=float), np.asarray(after, dtype=float),
-                         np.asarray(width, dtype=float))
+                         np.asarray(width, dtype=float), crater_feed=crater_feed)
     if rec is None:
         return ''
     if rec.get('frozen'):
-        return 'start program kept (%s)' % rec.get('reason', 'frozen')
-    end = 0 if direction > 0 else 1
-    return ('start program at the %s end %.3f (its end %+.2f mm from the middle)'
-            % ('s = 0' if end == 0 else 's = L', learner.start[end].value,
-               1e3 * rec['end%d' % end]['step_m']))
+        return 'end programs kept (%s)' % rec.get('reason', 'frozen')
+    start, stop = (0, 1) if direction > 0 else (1, 0)
+    name = ('s = 0', 's = L')
+    return ('start program at the %s end %.3f (its end %+.2f mm from the middle); crater '
+            'fill at the %s end %.2f s (its end %+.2f mm)'
+            % (name[start], learner.start[start].value,
+               1e3 * rec['end%d' % start]['step_m'], name[stop],
+               learner.crater[stop].value, 1e3 * rec['end%d' % stop]['step_m']))
 
 
 def check_start_program(start_factor, start_length) -> Optional[str]:
@@ -296,11 +306,31 @@ def apply_start_program(u, distance: float, ends: Optional[LayerEnds], u_min, u_
 
 
 def crater_fill_feed(ends: LayerEnds, last_wire_feed: float, wire_feed_min: float) -> float:
-    """v_W,cf [m/s]: the ratio of the last period's v_W, at least v_W,min, at most that
-    v_W (a crater fill never feeds faster than the layer ended)."""
+    """v_W,cf [m/s] of `ends`' crater fill (:func:`fill_feed`)."""
+    return fill_feed(ends.crater_fill_feed_ratio, last_wire_feed, wire_feed_min)
+
+
+def fill_feed(ratio: float, last_wire_feed: float, wire_feed_min: float) -> float:
+    """v_W,cf [m/s]: `ratio` of the last period's v_W, at least v_W,min, at most that
+    v_W (a crater fill never feeds faster than the layer ended); a last v_W that is not a
+    number gives v_W,min."""
     last = float(last_wire_feed) if math.isfinite(last_wire_feed) else wire_feed_min
-    return min(max(ends.crater_fill_feed_ratio * last, wire_feed_min), max(last,
-                                                                          wire_feed_min))
+    ratio = float(ratio) if math.isfinite(ratio) else 0.0
+    return min(max(ratio * last, wire_feed_min), max(last, wire_feed_min))
+
+
+def check_crater_fill(crater_fill_time, crater_fill_feed_ratio) -> Optional[str]:
+    """Why a layer plan's crater fill cannot be used (a sentence), or None: t_cf finite in
+    [0, MAX_CRATER_FILL_TIME] s (0: none) and, with t_cf > 0, the feed ratio in [0, 1]."""
+    try:
+        t, r = float(crater_fill_time), float(crater_fill_feed_ratio)
+    except (TypeError, ValueError) as err:
+        return 'unreadable crater fill (%s)' % err
+    if not (math.isfinite(t) and 0.0 <= t <= MAX_CRATER_FILL_TIME):
+        return 'crater_fill_time %r s is outside [0, %g] s' % (t, MAX_CRATER_FILL_TIME)
+    if t > 0.0 and not (math.isfinite(r) and 0.0 <= r <= 1.0):
+        return 'crater_fill_feed_ratio %r is outside [0, 1]' % (r,)
+    return None
 
 
 @dataclass
