@@ -1,5 +1,8 @@
-"""Bead geometry measurements the layer record refuses (no ROS)."""
+"""Bead geometry measurements the layer record refuses, and the wall-end steps (no ROS)."""
 import math
+
+import numpy as np
+import pytest
 
 from waam_controller.core.measurements import geometry_problem
 
@@ -32,3 +35,17 @@ def test_a_flood_keeps_at_most_one_measurement_per_half_period():
         if not geometry_problem(True, 0.0018, 0.0052, 0.02, 0.05, stamp, newest, L):
             newest, taken = stamp, taken + 1
     assert taken <= 201
+
+
+def test_wall_end_steps_are_the_end_zones_less_the_middle():
+    from waam_controller.core.stats import wall_end_steps
+    s = np.linspace(0.0, 0.11, 221)
+    h = np.full_like(s, 0.010)
+    h[s <= 0.005] += 0.0005
+    h[s >= 0.105] -= 0.0003
+    first, last = wall_end_steps(s, h)
+    assert first == pytest.approx(0.0005) and last == pytest.approx(-0.0003)
+    h[s <= 0.005] = np.nan                        # an unread end
+    first, last = wall_end_steps(s[::-1], h[::-1])    # any order of s
+    assert last == pytest.approx(-0.0003)
+    assert all(math.isnan(v) for v in wall_end_steps(s[:5], h[:5]))

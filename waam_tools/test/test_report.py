@@ -241,6 +241,8 @@ def test_hand_computed_sds(tmp_path, storage):
     assert lp['layers'][0]['dh_target_mae'] == pytest.approx(DH - 0.0018, rel=1e-9)
     walls = {w['build_id']: w for w in rep['walls']}
     assert walls['wall-a']['peak_to_valley'] == pytest.approx(4e-4, rel=1e-9)
+    # a 20 mm wall has no middle 10 mm from both ends: its end steps are not numbers
+    assert all(math.isnan(v) for v in walls['wall-a']['end_steps'])
     assert not rep['model_analysis']['available']
     assert rep['prediction_error']['reason'] == 'no rnn_adaptive build'
 
@@ -316,7 +318,7 @@ def test_report_is_deterministic_and_reproducible(tmp_path, bags, models):
     assert files == sorted(os.listdir(tmp_path / 'two'))
     assert sorted(one['files']['figures'].values()) == sorted(
         f for f in files if f.endswith('.png'))
-    assert len(one['files']['figures']) == 9
+    assert len(one['files']['figures']) == 10
     for f in files:
         assert (tmp_path / 'one' / f).read_bytes() == (tmp_path / 'two' / f).read_bytes(), f
     assert one == two
@@ -350,9 +352,11 @@ def test_report_is_deterministic_and_reproducible(tmp_path, bags, models):
         assert row['adapted_w_mae'] == pytest.approx(-W_OFFSET, rel=1e-9)
     md = saved['report.md'].decode()
     for text in ('| Baseline', '| RNN-Adaptive', '0.150', 'state norm', 'spectral radius',
-                 '![walls](walls.png)', 'Prediction error of the original'):
+                 '![walls](walls.png)', 'Prediction error of the original', '## Wall ends',
+                 '![wall ends](wall_ends.png)'):
         assert text in md, text
     assert b'Software' not in (tmp_path / 'two' / 'walls.png').read_bytes()
+    assert (tmp_path / 'two' / 'wall_ends.png').read_bytes().startswith(b'\x89PNG')
 
 
 def test_cli(tmp_path, bags, capsys):

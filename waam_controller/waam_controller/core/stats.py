@@ -86,3 +86,21 @@ def build_summary(layers) -> dict:
     out['last_width'] = float(widths[-1]) if widths.size else math.nan
     out['layers'] = len(layers)
     return out
+
+
+def wall_end_steps(s, h, zone: float = 0.005, margin: float = 0.01) -> tuple:
+    """(first, last) [m]: a wall's mean height h over the first and over the last `zone`
+    of its path s minus its mean height `margin` and more from either end; NaN where a
+    zone or the middle has no finite reading."""
+    s, h = np.asarray(s, dtype=float), np.asarray(h, dtype=float)
+    ok = np.isfinite(s) & np.isfinite(h)
+    s, h = s[ok], h[ok]
+    if s.size == 0:
+        return (math.nan, math.nan)
+    lo, hi = float(s.min()), float(s.max())
+    mid = (s >= lo + margin) & (s <= hi - margin)
+    if not mid.any():
+        return (math.nan, math.nan)
+    ref = float(np.mean(h[mid]))
+    return tuple(float(np.mean(h[m])) - ref if m.any() else math.nan
+                 for m in (s <= lo + zone, s >= hi - zone))

@@ -45,7 +45,8 @@ from waam_controller.core.ends import crater_fill_feed, EndLearner, EndProgramCo
 from waam_controller.core.feedback import FeedbackConfig, LayerFeedback
 from waam_controller.core.period import ControlPeriod
 from waam_controller.core.qp import ControllerConfig
-from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
+from waam_controller.core.stats import (build_summary, layer_statistics, LayerStatistics,
+                                        wall_end_steps)
 from waam_controller.core.strategies import make_strategy, MODEL_STRATEGIES, TickContext
 from waam_controller.core.targets import layer_target, LayerPlanner, PreviousLayer, target_position
 
@@ -86,11 +87,9 @@ class ClosedLoopResult:
     def end_steps(self, zone: float = 0.005, margin: float = 0.01) -> tuple:
         """(first, last) [m]: the finished wall's mean height over the first and the last
         `zone` of the path minus its mean height `margin` and more from either end."""
-        s, h = self.s_grid, self.heights[-1] if self.heights else None
-        if h is None:
+        if not self.heights:
             return (float('nan'), float('nan'))
-        mid = h[(s >= s[0] + margin) & (s <= s[-1] - margin)].mean()
-        return (float(h[s <= s[0] + zone].mean() - mid), float(h[s >= s[-1] - zone].mean() - mid))
+        return wall_end_steps(self.s_grid, self.heights[-1], zone, margin)
 
 
 def _model_predictor(model):

@@ -13,7 +13,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from waam_controller.core.stats import build_summary, layer_statistics
+from waam_controller.core.stats import build_summary, layer_statistics, wall_end_steps
 from waam_controller.core.strategies import STRATEGY_NAMES
 from waam_tools.report.bags import BuildData, LayerData, STATS_FIELDS
 
@@ -323,7 +323,9 @@ def _walls(builds: Sequence[BuildData]) -> List[dict]:
         lo, hi = (float(h.min()), float(h.max())) if h.size else (math.nan, math.nan)
         out.append({'build_id': b.build_id, 'strategy': b.strategy, 'layer': last.layer,
                     'mean_height': float(np.mean(h)) if h.size else math.nan,
-                    'min_height': lo, 'max_height': hi, 'peak_to_valley': hi - lo})
+                    'min_height': lo, 'max_height': hi, 'peak_to_valley': hi - lo,
+                    'end_steps': list(wall_end_steps(last.record['s'],
+                                                     last.record['total_height']))})
     return out
 
 

@@ -66,7 +66,8 @@ from waam_tools.report.analysis import _evaluate, _load_predictor, ABS_TOL, \
     U_STAR
 from waam_tools.report.bags import BagError, BuildData, find_bags, load_build
 from waam_tools.report.plots import _plot_inputs, _plot_models, _plot_outputs, \
-    _plot_per_layer, _plot_prediction_error, _plot_walls, COLORS, FIGURES, PNG_METADATA
+    _plot_per_layer, _plot_prediction_error, _plot_wall_ends, _plot_walls, COLORS, FIGURES, \
+    PNG_METADATA
 from waam_tools.report.text import _markdown, dumps, height_by_edge_text, sd_table_text
 
 __all__ = [
@@ -96,7 +97,8 @@ def write_report(builds: Sequence[BuildData], out_dir: str, model_path: Optional
              'layer_inputs': _plot_inputs(out_dir, series),
              'thermal_sd': _plot_per_layer(out_dir, series, 'thermal_sd', [
                  ('temperature_sd', 'Temperature proxy SD', 1.0, 'SD [degC]')]),
-             'walls': _plot_walls(out_dir, series['builds'])}
+             'walls': _plot_walls(out_dir, series['builds']),
+             'wall_ends': _plot_wall_ends(out_dir, series['builds'])}
     if report['model_analysis']['available']:
         files.update(_plot_models(out_dir, series))
     if report['prediction_error']['available']:

@@ -20,7 +20,8 @@ FIGURES = {'sd_per_layer': 'sd_per_layer.png', 'layer_outputs': 'layer_outputs.p
            'layer_inputs': 'layer_inputs.png', 'state_norm': 'state_norm.png',
            'constant_input': 'constant_input.png', 'spectral_radius': 'spectral_radius.png',
            'thermal_sd': 'thermal_sd.png', 'prediction_error': 'prediction_error.png',
-           'walls': 'walls.png'}
+           'walls': 'walls.png', 'wall_ends': 'wall_ends.png'}
+END_VIEW = 0.010        # m, the length at each wall end the wall-ends figure shows
 PNG_METADATA = {'Software': None}
 
 
@@ -184,3 +185,46 @@ def _plot_walls(out_dir, builds) -> str:
         for ax in (top, dev):
             ax.grid(True, alpha=0.3)
     return _save(fig, out_dir, 'walls')
+
+
+def _plot_wall_ends(out_dir, builds) -> str:
+    """The first and the last END_VIEW of the wall, layer by layer: each layer's total
+    height minus its mean over the middle (colour: the layer), one row per build."""
+    import matplotlib
+    import matplotlib.cm as cm
+    strategies = [b.strategy for b in builds]
+    fig = _figure((8.0, 2.6 * len(builds) + 0.6))
+    axes = np.atleast_2d(fig.subplots(len(builds), 2, sharey=True, squeeze=False))
+    n_max = max(len(b.layers) for b in builds)
+    cmap = matplotlib.colormaps['viridis']
+    for i, b in enumerate(builds):
+        for ld in b.layers:
+            s, h = ld.record['s'], ld.record['total_height']
+            ok = np.isfinite(s) & np.isfinite(h)
+            s, h = s[ok], h[ok]
+            if s.size < 2:
+                continue
+            order = np.argsort(s)
+            s, h = s[order], h[order]
+            lo, hi = s[0], s[-1]
+            mid = (s > lo + END_VIEW) & (s < hi - END_VIEW)
+            if not mid.any():
+                continue
+            rel = (h - np.mean(h[mid])) * MM
+            color = cmap(ld.layer / max(n_max - 1, 1))
+            near, far = s <= lo + END_VIEW, s >= hi - END_VIEW
+            axes[i, 0].plot((s[near] - lo) * MM, rel[near], color=color, lw=0.8)
+            axes[i, 1].plot((s[far] - lo) * MM, rel[far], color=color, lw=0.8)
+        label = _label(b.build_id, b.strategy, strategies)
+        axes[i, 0].set_title('%s: the s = 0 end' % label, fontsize='small')
+        axes[i, 1].set_title('%s: the s = L end' % label, fontsize='small')
+        axes[i, 0].set_ylabel('h(s) - middle [mm]')
+        for ax in axes[i]:
+            ax.axhline(0.0, color='k', lw=0.5)
+            ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel('s [mm]')
+    sm = cm.ScalarMappable(cmap=cmap)
+    sm.set_clim(1, n_max)
+    fig.colorbar(sm, ax=axes.ravel().tolist(), label='layer')
+    return _save(fig, out_dir, 'wall_ends')

@@ -166,6 +166,13 @@ def _markdown(report: dict, files: Dict[str, str]) -> str:
         [[w['build_id'], w['strategy'], str(w['layer'] + 1), _fmt(w['mean_height']),
           _fmt(w['min_height']), _fmt(w['max_height']), _fmt(w['peak_to_valley'])]
          for w in report['walls']]), '', '![walls](%s)' % files['walls'], '',
+        '## Wall ends', '',
+        'The finished wall\'s mean height over the first and the last 5 mm minus its mean '
+        '10 mm and more from either end, and the first and the last 10 mm of every layer\'s '
+        'height profile (each layer less its mean over the middle).', '', format_table(
+            ['build', 'strategy', 's = 0 end [mm]', 's = L end [mm]'],
+            [[w['build_id'], w['strategy'], _fmt(w['end_steps'][0]), _fmt(w['end_steps'][1])]
+             for w in report['walls']]), '', '![wall ends](%s)' % files['wall_ends'], '',
         '## Warnings', '']
     lines += ['- %s' % w for w in report['warnings']] or ['none']
     return '\n'.join(lines) + '\n'
