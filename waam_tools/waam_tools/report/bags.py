@@ -64,7 +64,7 @@ READ = {
 # topics of the stack that the report does not need (skipped without a warning)
 KNOWN = ('/process_command', '/prediction', '/clock', '/torch_state', '/joint_states',
          '/line_profile', '/wire_feed_state', '/arc_state', '/rosout', '/parameter_events',
-         '/recorder_status')
+         '/recorder_status', '/interpass_temperature')
 
 
 
