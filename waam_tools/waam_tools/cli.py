@@ -279,8 +279,8 @@ def cmd_experiment(args) -> int:
     if unknown:
         print('waam experiment: unknown strategies %s' % unknown, file=sys.stderr)
         return 2
-    day = datetime.date.today().isoformat()
-    run_dir = args.out or os.path.join('runs', 'experiment-%s-%s' % (day, '-'.join(strategies)))
+    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+    run_dir = args.out or os.path.join('runs', 'experiment-%s-%s' % (stamp, '-'.join(strategies)))
     os.makedirs(run_dir, exist_ok=True)
     args.out = run_dir
     bags = os.path.join(run_dir, 'bags')
