@@ -22,7 +22,8 @@ def test_the_sequencer_learns_the_start_program_and_the_controller_sends_it(tmp_
     from waam_controller.core.qp import ControllerConfig
     from waam_interfaces.msg import LayerPlan, ProcessCommand
     run = GraphRun(tmp_path, extra={'build_sequencer': {
-        'end_program': 'learned', 'start_length': 0.008, 'end_learning_gain': 1.0}})
+        'end_program': 'learned', 'start_length': 0.008, 'end_learning_gain': 1.0,
+        'crater_fill_time_max': 0.0}})      # the start program alone
     try:
         plans, cmds = {}, []
         run.node.create_subscription(LayerPlan, 'layer_plan',
