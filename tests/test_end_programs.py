@@ -33,12 +33,10 @@ def test_the_sequencer_learns_the_start_program_and_the_controller_sends_it(tmp_
                                            qos.CONTROL)
         assert run.spin_until(lambda: sub.get_publisher_count() > 0, 60.0)
         run.spin_until(lambda: False, 1.5)   # the publisher's side of the match completes
-        result = run.send(build_id='ends', strategy='baseline', n_layers=4, dwell=5.0)
-        assert run.spin_until(result.done, 400.0)
-        res = result.result().result
-        assert res.success, res.message
-    finally:
+    except BaseException:
         run.close()
+        raise
+    run.build_and_close(build_id='ends', strategy='baseline', n_layers=4, dwell=5.0)
     assert sorted(plans) == [0, 1, 2, 3]
     # the first layer at each end starts from the parameter, the next learned from it
     assert plans[0].start_factor == plans[1].start_factor == 1.0
@@ -91,13 +89,7 @@ def test_a_crater_fill_stands_the_torch_at_the_path_end_with_the_arc_on(tmp_path
     from waam_controller.core.qp import ControllerConfig
     from waam_interfaces.msg import ProcessCommand
     run, torches, arcs = _fill_run(tmp_path, 1.5)
-    try:
-        result = run.send(build_id='fill', strategy='baseline', n_layers=2, dwell=5.0)
-        assert run.spin_until(result.done, 400.0)
-        res = result.result().result
-        assert res.success, res.message
-    finally:
-        run.close()
+    run.build_and_close(build_id='fill', strategy='baseline', n_layers=2, dwell=5.0)
     topics = read_bag(run.bag)
     by_layer = check_commands(topics, 'baseline')
     cfg = ControllerConfig()

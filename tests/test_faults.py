@@ -265,6 +265,18 @@ class GraphRun:
         assert handle.accepted
         return handle.get_result_async()
 
+    def build_and_close(self, timeout=400.0, **goal):
+        """Send the goal, wait up to `timeout` s for its result, check that the build
+        succeeded and return the result; the graph is closed whatever happened."""
+        try:
+            result = self.send(**goal)
+            assert self.spin_until(result.done, timeout), 'the goal got no result'
+            res = result.result().result
+            assert res.success, res.message
+            return res
+        finally:
+            self.close()
+
     def print_layer0(self, build_id):
         """A 2-layer baseline goal, returned once layer 0 has printed 5 periods with the
         arc on; also the arc_state messages seen (growing)."""

@@ -24,13 +24,7 @@ def test_layers_start_when_their_start_point_has_cooled(tmp_path):
     from waam_sim_hw.core.robot import SimRobot
     run = GraphRun(tmp_path, extra={'build_sequencer': {
         'interpass_temperature': T_IP, 'interpass_dwell': [LEAST, LONGEST]}})
-    try:
-        result = run.send(build_id='interpass', strategy='baseline', n_layers=3, dwell=5.0)
-        assert run.spin_until(result.done, 400.0)
-        res = result.result().result
-        assert res.success, res.message
-    finally:
-        run.close()
+    res = run.build_and_close(build_id='interpass', strategy='baseline', n_layers=3, dwell=5.0)
     layers = res.layers
     assert math.isnan(layers[0].dwell) and math.isnan(layers[0].start_temperature)
     inproc = run_open_loop_build(ThinWallPlant(), SimRobot(), n_layers=3,

@@ -188,7 +188,7 @@ def test_the_cycle_check_sees_a_cycle(tmp_path):
 
 def test_test_files_have_unique_names():
     """pytest imports the test files of every folder by their basename (rootdir-relative
-    conftest, no packages): two test files of one name cannot run in one session."""
+    conftest, no packages): two test files of one name cannot run in one pytest run."""
     names = {}
     for p in tracked_py_files():
         base = os.path.basename(p)
