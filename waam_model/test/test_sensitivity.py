@@ -50,3 +50,57 @@ def test_an_input_the_model_did_not_identify_is_not_judged():
     with pytest.raises(ValueError):
         sensitivity_signs(model, [])
     assert np.isfinite(out['dh/v_T'])
+
+
+@pytest.mark.parametrize('structure', ['rnn', 'gru'])
+def test_the_training_jacobian_is_the_controllers(structure):
+    """`input_jacobian_norm` (the sensitivity the prior trains) is the J the online
+    predictor hands the QP, rescaled to normalised units."""
+    from waam_model.core.fastpath import OnlinePredictor
+    from waam_model.core.training import Batch
+    seqs = make_synthetic(3, 30, seed=3)
+    model = make_model(structure, 5, compute_normalisation(seqs), seed=1)
+    batch = Batch(model, seqs)
+    jac = model.input_jacobian_norm(batch.un, model.hidden_norm(batch.un)).detach().numpy()
+    scale = model.u_std.numpy()[None, :2] / model.y_std.numpy()[:, None]
+    pred = OnlinePredictor.from_model(model)
+    q = seqs[2]
+    pred.reset()
+    for k in range(len(q)):
+        _, j_si = pred.predict(q.u[k])
+        pred.advance(q.u[k])
+        np.testing.assert_allclose(j_si * scale, jac[2, k], atol=1e-6)
+
+
+def test_the_prior_turns_a_wrong_sensitivity_around():
+    """Data in which more wire lays a lower bead (the wrong sign): trained on the MSE alone
+    the model learns d dh / d v_W < 0; with the prior it keeps the process's sign, and its
+    penalty is then (near) zero."""
+    from waam_model.core.training import Batch, sensitivity_penalty
+    seqs = make_synthetic(12, 60, seed=5)
+    for q in seqs:
+        q.y[:, 0] = 2e-3 - 0.02 * (q.u[:, 1] - 0.05)     # dh falls with v_W
+    norm = compute_normalisation(seqs)
+    plain = make_model('rnn', 6, norm, seed=0)
+    train(plain, seqs, epochs=300, lr=1e-2, progress=False)
+    prior = make_model('rnn', 6, norm, seed=0)
+    train(prior, seqs, epochs=300, lr=1e-2, progress=False, sensitivity_prior=100.0)
+    assert sensitivity_signs(plain, seqs)['dh/v_W'] < 0.05
+    assert sensitivity_signs(prior, seqs)['dh/v_W'] > 0.95
+    batch = Batch(prior, seqs)
+    with torch.no_grad():
+        pen = [float(sensitivity_penalty(m, batch.un, m.hidden_norm(batch.un), batch))
+               for m in (plain, prior)]
+    assert pen[1] < 0.1 * pen[0], pen
+
+
+def test_the_prior_is_refused_where_it_cannot_train():
+    seqs = make_synthetic(2, 20, seed=1)
+    for structure in ('lstm', 'narx'):
+        model = make_model(structure, 3, compute_normalisation(seqs), seed=0)
+        with pytest.raises(ValueError, match='sensitivity prior'):
+            train(model, seqs, epochs=1, progress=False, sensitivity_prior=1.0)
+    model = make_model('rnn', 3, compute_normalisation(seqs), seed=0)
+    for bad in (-1.0, float('nan'), float('inf')):
+        with pytest.raises(ValueError, match='sensitivity_prior'):
+            train(model, seqs, epochs=1, progress=False, sensitivity_prior=bad)

@@ -169,3 +169,48 @@ def test_main_prints_the_table(capsys):
     out = capsys.readouterr().out
     assert 'h_sd[mm]' in out and 'real time' in out
     assert len(out.strip().splitlines()) == 5
+
+
+@pytest.mark.parametrize('make', [
+    lambda: ThinWallPlant.from_preset(None),
+    lambda: __import__('waam_sim_hw.core.fd_plant', fromlist=['x']).FdWallPlant(),
+    lambda: __import__('waam_sim_hw.core.rosenthal_plant', fromlist=['x']).RosenthalWallPlant(),
+], ids=['thin_wall', 'fd_wall', 'rosenthal'])
+def test_the_plants_own_sensitivity_has_the_process_signs_and_touches_nothing(make):
+    """Half-way along the second layer at u*: more wire lays a wider bead, faster travel a
+    narrower one, and on the thin-wall and FD plants a higher and a lower one (the
+    Rosenthal plant's dh is the bead's area less its parabolic cap over the layer below, so
+    a narrower bead on a wider layer rises: there faster travel lays higher); the plant and
+    robot go on exactly as without the probe."""
+    def run(probe):
+        plant = make()
+        robot = SimRobot(RobotParams(length=plant.length))
+        plant.reset(3)
+        jac = None
+        for layer in range(2):
+            direction = 1 if layer == 0 else -1
+            plant.start_layer(layer, direction)
+            robot.start_layer(layer, direction)
+            k = 0
+            while not robot.at_end:
+                if probe and layer == 1 and k == 60:
+                    jac = build.plant_sensitivity(plant, robot, (0.0075, 0.0635))
+                robot.set_speed(0.0075)
+                for _ in range(build.SUBSTEPS_PER_PERIOD):
+                    plant.step(0.02, robot.s, robot.speed, 0.0635, True)
+                    robot.step(0.02)
+                k += 1
+            plant.end_layer()
+            plant.idle(30.0)
+        return jac, plant.height_map()[1], plant.layer_width_maps()[-1]
+
+    jac, h, w = run(True)
+    _, h0, w0 = run(False)
+    np.testing.assert_array_equal(h, h0)
+    np.testing.assert_array_equal(w, w0)
+    assert jac[1, 0] < 0.0 and jac[1, 1] > 0.0, jac
+    if not isinstance(make(), __import__('waam_sim_hw.core.rosenthal_plant',
+                                         fromlist=['x']).RosenthalWallPlant):
+        assert jac[0, 0] < 0.0 and jac[0, 1] > 0.0, jac
+    with pytest.raises(ValueError):
+        build.plant_sensitivity(make(), SimRobot(), (0.0, 0.0635))

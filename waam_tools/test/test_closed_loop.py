@@ -144,9 +144,10 @@ def _waam(*args):
 def test_offline_command_table_and_json(tmp_path):
     out = tmp_path / 'offline.json'
     r = _waam('offline', '--strategies', 'baseline,rnn', '--layers', '2',
-              '--sweep', 'step_size=0.3;0.1', '--json', str(out))
+              '--sweep', 'step_size=0.3;0.1', '--json', str(out), '--sensitivity-every', '10')
     assert r.returncode == 0, r.stderr
     assert 'height EX' in r.stdout and 'step_size=0.1' in r.stdout
+    assert "as the plant's own" in r.stdout
     doc = json.loads(out.read_text())
     got = [(x['strategy'], x['parameters'].get('step_size')) for x in doc['results']]
     assert got == [('baseline', 0.3), ('rnn', 0.3), ('rnn', 0.1)]
@@ -155,6 +156,9 @@ def test_offline_command_table_and_json(tmp_path):
     loops = [x['model_loop'] for x in doc['results']]
     assert loops[0] is None and all(x['settling_time_s'] > 0 for x in loops[1:])
     assert 'loop settle s' in r.stdout
+    sens = [x['sensitivity'] for x in doc['results']]
+    assert sens[0] is None and all(x['periods'] > 0 and 0.0 <= x['dh/v_W'] <= 1.0
+                                   for x in sens[1:])
 
 
 def test_offline_command_rejects_bad_input(capsys):
@@ -169,6 +173,8 @@ def test_offline_command_rejects_bad_input(capsys):
 
     code, err = offline('--strategies', 'baseline,pid')
     assert code == 2 and 'pid' in err
+    code, err = offline('--sensitivity-every', '-1')
+    assert code == 2 and '--sensitivity-every' in err
     code, err = offline('--set', 'step_size=2.0')
     assert code == 2 and 'alpha' in err
     code, err = offline('--set', 'gain=2.0')
@@ -305,3 +311,30 @@ def test_interpass_waits_for_the_start_point_to_cool(models):
     fixed = simulate_build('baseline', n_layers=4, dwell=45.0)
     assert res.build_time != pytest.approx(fixed.build_time)
     assert res.build_time >= fixed.build_time - 3 * 45.0 + 3 * 10.0 - 1e-6
+
+
+def test_the_plants_sensitivity_is_recorded_beside_the_models(models):
+    """Every 10th period of an RNN build records the J the QP acted on and the plant's own
+    finite-difference sensitivity, taken on copies: the build is the same as without."""
+    from waam_tools.core.closed_loop import sensitivity_agreement
+    model = models[0]
+    plain = simulate_build('rnn', model=model, n_layers=2)
+    res = simulate_build('rnn', model=model, n_layers=2, sensitivity_every=10)
+    assert plain.summary == res.summary
+    assert not plain.sensitivity and len(res.sensitivity) >= 8
+    assert {r['layer'] for r in res.sensitivity} == {0, 1}
+    assert all(r['k'] % 10 == 0 for r in res.sensitivity)
+    share = sensitivity_agreement(res.sensitivity)
+    assert share['periods'] == len(res.sensitivity)
+    # the plant lays more with more wire and less with faster travel
+    assert share['plant_prior/dh/v_W'] == 1.0 and share['plant_prior/dh/v_T'] == 1.0
+    assert share['dh/v_W'] == 1.0 and share['dh/v_T'] == 1.0
+    # a model with its sensitivities negated disagrees everywhere it agreed
+    flipped = [dict(r, model=-r['model']) for r in res.sensitivity]
+    neg = sensitivity_agreement(flipped)
+    for key in ('dh/v_T', 'dh/v_W', 'w/v_T', 'w/v_W'):
+        assert neg[key] == pytest.approx(1.0 - share[key]), key
+    assert set(sensitivity_agreement(res.sensitivity, identified=(True, False))) \
+        == {'periods', 'dh/v_T', 'w/v_T', 'plant_prior/dh/v_T', 'plant_prior/w/v_T'}
+    with pytest.raises(ValueError, match='sensitivity_every'):
+        simulate_build('rnn', model=model, n_layers=1, sensitivity_every=-1)

@@ -215,6 +215,18 @@ def out_dir_problem(path, option: str = '--out') -> str:
     return ''
 
 
+#: The entries of `sensitivity_agreement` that the tables show.
+SENSITIVITY_KEYS = ('dh/v_T', 'dh/v_W', 'w/v_T', 'w/v_W')
+
+
+def sensitivity_table(rows) -> str:
+    """The table of ``--sensitivity-every``: rows [label, strategy, periods, 4 shares]."""
+    return ('sensitivity signs of the model (the J the QP acted on) as the plant\'s own '
+            '(finite differences), share of the control periods checked\n'
+            + format_table(['parameters', 'strategy', 'periods'] + list(SENSITIVITY_KEYS),
+                           rows))
+
+
 def check_args(args) -> str:
     """Why the arguments cannot work (checked before any build), or ''."""
     if not 1 <= args.layers <= 1000:
@@ -225,6 +237,8 @@ def check_args(args) -> str:
         return '--threads must be >= 1'
     if not 1 <= args.jobs <= 64:
         return '--jobs %d is outside [1, 64]' % args.jobs
+    if not 0 <= args.sensitivity_every <= 1000:
+        return '--sensitivity-every %d is outside [0, 1000]' % args.sensitivity_every
     if args.plot and not args.panel:
         return '--plot draws a panel run (--panel SEEDS)'
     if args.plot:
@@ -236,7 +250,8 @@ def check_args(args) -> str:
 
 def cmd_offline(args) -> int:
     import torch
-    from waam_tools.core.closed_loop import model_loop_response, simulate_build
+    from waam_tools.core.closed_loop import (model_loop_response, sensitivity_agreement,
+                                             simulate_build)
     from waam_controller.core.feedback import FEEDBACK_PARAMS, FeedbackConfig
     from waam_controller.core.qp import ControllerConfig, NODE_PARAMS
     from waam_sim_hw.core.protocol import load_plant
@@ -295,7 +310,7 @@ def cmd_offline(args) -> int:
         from waam_tools.panel import run_panel
         return run_panel(args, strategies, configs, resolve(args.model, DEFAULT_RNN),
                          resolve(args.loglog, DEFAULT_LOGLOG))
-    rows, results = [], []
+    rows, results, sens_rows = [], [], []
     for point, cfg, fb, popts in configs:
         label = ' '.join('%s=%s' % (k, v) for k, v in point.items()) or 'yaml'
         for strategy in strategies:
@@ -304,10 +319,17 @@ def cmd_offline(args) -> int:
                     and baseline_key(r['parameters']) == baseline_key(point) for r in results):
                 continue  # the baseline does not depend on the controller parameters
             t0 = time.perf_counter()
+            every = args.sensitivity_every if strategy.startswith('rnn') else 0
             res = simulate_build(strategy, cfg, model=model, loglog=loglog,
                                  n_layers=args.layers, seed=args.seed, dwell=args.dwell,
                                  plant=load_plant(args.plant, args.preset), feedback=fb,
-                                 **popts)
+                                 sensitivity_every=every, **popts)
+            sens = (sensitivity_agreement(res.sensitivity, model.identified[:2],
+                                          model.outputs_active) if every else None)
+            if sens is not None:
+                sens_rows.append([label, strategy, str(sens['periods'])] + [
+                    '-' if k not in sens else '%.0f %%' % (100 * sens[k])
+                    for k in SENSITIVITY_KEYS])
             wall = time.perf_counter() - t0
             m = res.summary
             loop = (model_loop_response(strategy, cfg, model)
@@ -332,6 +354,7 @@ def cmd_offline(args) -> int:
                             'finetune_next_layer_improved_share': helped,
                             'feedforward_next_layer_improved_share': ff_helped,
                             'finetune': res.finetune, 'wall_s': wall,
+                            'sensitivity': sens,
                             'model_loop': None if loop is None else {
                                 'settling_time_s': loop.settling_time,
                                 'torch_speed_swing': loop.swing,
@@ -365,6 +388,8 @@ def cmd_offline(args) -> int:
         print('loop: the controller against its own model alone, constant target [dh*, w*], '
               'from u*: when v_T stays within 0.1 mm/s of its final value, and its '
               'peak-to-peak after 2 s in mm/s (ringing there shows in the wall)')
+    if sens_rows:
+        print(sensitivity_table(sens_rows))
     if args.json:
         with open(args.json, 'w') as f:
             json.dump({'layers': args.layers, 'seed': args.seed, 'dwell': args.dwell,
@@ -406,5 +431,11 @@ def add_offline_parser(sub) -> argparse.ArgumentParser:
     p.add_argument('--jobs', type=int, default=1, help='--panel: plants built at once')
     p.add_argument('--plot', default='', metavar='PNG',
                    help='--panel: one box per strategy of the height-SD ratio to the baseline')
+    p.add_argument('--sensitivity-every', type=int, default=0, metavar='N',
+                   help='every N control periods of a model strategy, compare the signs of '
+                        'the J the QP acts on with the plant\'s own finite-difference '
+                        'sensitivity (on copies of the plant; the build is unchanged); '
+                        'prints the shares per output and input (0: off; default: '
+                        '%(default)s)')
     p.set_defaults(func=cmd_offline)
     return p

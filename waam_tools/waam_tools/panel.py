@@ -15,7 +15,7 @@ import time
 from typing import Dict, List
 
 from waam_common.tables import format_table
-from waam_tools.offline import baseline_key
+from waam_tools.offline import baseline_key, SENSITIVITY_KEYS, sensitivity_table
 
 MM = 1e3
 
@@ -28,13 +28,19 @@ def _build(task):
     from waam_model.core.loglog import LogLogModel
     from waam_sim_hw.core.panel import draw_plant
     from waam_tools.core.closed_loop import simulate_build
-    seed, strategy, point, cfg, fb, popts, model_path, loglog_path, layers, noise, dwell = task
+    (seed, strategy, point, cfg, fb, popts, model_path, loglog_path, layers, noise, dwell,
+     every) = task
+    every = every if strategy.startswith('rnn') else 0
     model = load_model(model_path)[0] if strategy.startswith('rnn') else None
     loglog = LogLogModel.load(loglog_path)
     drawn = draw_plant(seed)
     t0 = time.perf_counter()
     res = simulate_build(strategy, cfg, model=model, loglog=loglog, n_layers=layers,
-                         seed=noise, dwell=dwell, plant=drawn.plant, feedback=fb, **popts)
+                         seed=noise, dwell=dwell, plant=drawn.plant, feedback=fb,
+                         sensitivity_every=every, **popts)
+    from waam_tools.core.closed_loop import sensitivity_agreement
+    sens = (sensitivity_agreement(res.sensitivity, model.identified[:2], model.outputs_active)
+            if every else None)
     judged = [x['next_layer_improved'] for x in res.finetune if 'next_layer_improved' in x]
     return {'seed': seed, 'family': drawn.family, 'strategy': strategy, 'parameters': point,
             'summary': res.summary, 'wall_s': time.perf_counter() - t0,
@@ -42,7 +48,8 @@ def _build(task):
             'finetune_runs': len(res.finetune),
             'next_layer_improved': [bool(j) for j in judged],
             'end_steps': list(res.end_steps()), 'build_time_s': res.build_time,
-            'fallbacks': sum(v for k, v in res.reasons.items() if k != 'ok')}
+            'fallbacks': sum(v for k, v in res.reasons.items() if k != 'ok'),
+            'sensitivity': sens}
 
 
 def _ratio(a, b):
@@ -139,7 +146,8 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
                         and baseline_key(t[2]) == baseline_key(point) for t in tasks):
                     continue
                 tasks.append((seed, strategy, point, cfg, fb, popts, model_path, loglog_path,
-                              args.layers, args.seed, args.dwell))
+                              args.layers, args.seed, args.dwell,
+                              getattr(args, 'sensitivity_every', 0)))
     t0 = time.perf_counter()
     results = []
     pool = ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 else None
@@ -207,6 +215,11 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
           'updates helped: accepted fine-tunings that predicted the next layer better; '
           'end step: the larger |mean height over the first or last 5 mm - the middle\'s| '
           'of the finished wall')
+    sens_rows = [[str(r['seed']), r['strategy'], str(r['sensitivity']['periods'])] + [
+        '-' if k not in r['sensitivity'] else '%.0f %%' % (100 * r['sensitivity'][k])
+        for k in SENSITIVITY_KEYS] for r in results if r.get('sensitivity')]
+    if sens_rows:
+        print(sensitivity_table(sens_rows).replace('parameters', 'plant', 1))
     print('%d builds in %.0f s (%d jobs)' % (len(results), wall, args.jobs))
     if args.plot:
         plot(summary, args.plot, 'panel %s, %d plants, %d layers' % (args.panel, len(seeds),

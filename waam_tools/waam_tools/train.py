@@ -67,10 +67,14 @@ from waam_model.core import (compute_normalisation, Dataset, evaluate, fit_seque
                    make_model, ModelFileError, save_dataset, save_model, select, split_keys,
                    STRUCTURES, time_per_step, train)
 from waam_model.core.apply import CONTROL_PERIOD, prepare_sequences
+from waam_model.core.training import PRIOR_STRUCTURES
 from waam_model.core.basis import BASES
 from waam_model.core.dataset import check_physical
 from waam_model.core.context import available, check_inputs, CONTEXT_NAMES, PAPER_INPUTS
 from waam_model.data import load_sequences
+
+#: Default weight of the sensitivity prior in the training loss.
+SENSITIVITY_PRIOR = 0.0
 
 #: Context a model gets with ``--model-inputs context`` (what the data have of these).
 DEFAULT_CONTEXT = tuple(n for n in CONTEXT_NAMES if n != 'layer')
@@ -149,6 +153,16 @@ def _positive_int(text: str) -> int:
     return val
 
 
+def _nonnegative(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        val = math.nan
+    if not (math.isfinite(val) and val >= 0.0):
+        raise argparse.ArgumentTypeError(f'expected a finite number >= 0, got {text!r}')
+    return val
+
+
 def _fraction(text: str) -> float:
     try:
         val = float(text)
@@ -211,6 +225,13 @@ def _add_common(p: argparse.ArgumentParser, epochs_help: str) -> None:
     p.add_argument('--test-builds', type=_csv_list(str, 'build'), default=[], metavar='IDS',
                    help='builds held out of training and of model selection; their errors '
                         'are reported as the test figures (comma-separated build ids)')
+    p.add_argument('--sensitivity-prior', type=_nonnegative, default=SENSITIVITY_PRIOR,
+                   metavar='WEIGHT',
+                   help='weight of the process\'s sensitivity signs in the training loss (more '
+                        'wire: higher, wider; faster travel: lower, narrower), a penalty on '
+                        'the one-step d y / d u the controller acts on at every training '
+                        'sample; 0: the MSE alone, as the paper trains; simple RNN and GRU '
+                        '(default: %(default)s)')
     p.add_argument('--patience', type=int, default=1000, metavar='EPOCHS',
                    help='stop once the validation error has not improved for this many '
                         'epochs (0: run every epoch; default: %(default)s)')
@@ -226,6 +247,17 @@ def _add_common(p: argparse.ArgumentParser, epochs_help: str) -> None:
 def _teacher_forcing(args: argparse.Namespace, model) -> bool:
     """True when ``model`` is an NN-NARX to train series-parallel (``--narx-training``)."""
     return model.structure == 'narx' and args.narx_training == 'series-parallel'
+
+
+def _prior_weight(args: argparse.Namespace, model) -> float:
+    """The sensitivity prior's weight for ``model`` (ValueError where its structure cannot
+    take one)."""
+    weight = float(getattr(args, 'sensitivity_prior', 0.0) or 0.0)
+    if weight > 0.0 and model.structure not in PRIOR_STRUCTURES:
+        raise ValueError(f'--sensitivity-prior trains the structures '
+                         f'{", ".join(PRIOR_STRUCTURES)}, not {model.structure}: give '
+                         f'--sensitivity-prior 0 for it')
+    return weight
 
 
 def _training_mode(args: argparse.Namespace, model) -> str:
@@ -391,9 +423,11 @@ def _train_job(args: argparse.Namespace) -> int:
               '`waam offline --model` before using the model for control (docs/RESULTS.md)')
     ll = _fit_loglog(tr)
     model = make_model(args.structure, args.size, norm, seed=args.seed, inputs=inputs)
+    prior = _prior_weight(args, model)
     res = train(model, tr, va, epochs=args.epochs, lr=args.lr, seed=args.seed,
                 teacher_forcing=_teacher_forcing(args, model),
-                progress=not args.no_progress, device=args.device, patience=args.patience)
+                progress=not args.no_progress, device=args.device, patience=args.patience,
+                sensitivity_prior=prior)
     met = evaluate(model, va) if va else evaluate(model, tr)
     met_train = evaluate(model, tr)
     met_test = evaluate(model, te) if te else None
@@ -403,7 +437,7 @@ def _train_job(args: argparse.Namespace) -> int:
     name = f'{args.structure}{args.size}'
     metrics = {k: met[k] for k in METRIC_KEYS}
     metrics.update({'epochs': res.epochs_run, 'seconds': res.seconds,
-                    'training': _training_mode(args, model)})
+                    'training': _training_mode(args, model), 'sensitivity_prior': prior})
     if met_test is not None:
         metrics['test'] = {k: met_test[k] for k in METRIC_KEYS}
     pt = save_model(model, args.out / name, metadata={
@@ -441,7 +475,7 @@ def _train_job(args: argparse.Namespace) -> int:
                       'metadata': pt.with_suffix('.json'), 'loglog': ll_path},
             'structure': args.structure, 'size': args.size, 'epochs': args.epochs,
             'lr': args.lr, 'seed': args.seed, 'device': res.device,
-            'split': _split_info(args, ds), 'data_fingerprint': fp,
+            'sensitivity_prior': prior, 'split': _split_info(args, ds), 'data_fingerprint': fp,
             'model_inputs': list(inputs), 'sample_basis': args.basis,
             'identified': dict(zip(inputs, model.identified)),
             'outputs': [n for n, a in zip(('dh', 'w'), model.outputs_active) if a],

@@ -210,14 +210,52 @@ class ProcessModel(nn.Module):
         about 3x faster to train than the per-step autograd graph; gradients equal up to
         rounding).
         """
+        if self.structure != 'narx':
+            return self.out(self.hidden_norm(un))
+        return self._narx_forward(un, yn_teacher)
+
+    def hidden_norm(self, un: torch.Tensor) -> torch.Tensor:
+        """Hidden sequence ``h [B, T, size]`` of a recurrent structure from normalised inputs
+        ``un [B, T, n_in]`` (``forward_norm = out(hidden_norm)``); ValueError for the NARX."""
+        if self.structure == 'narx':
+            raise ValueError('the NN-NARX has no hidden sequence')
         if self.structure == 'rnn' and un.device.type == 'cpu' and torch.is_grad_enabled():
             r = self.rnn
-            h = ElmanBPTT.apply(un, r.weight_ih_l0, r.weight_hh_l0, r.bias_ih_l0, r.bias_hh_l0)
-            return self.out(h)
-        if self.structure != 'narx':
-            h, _ = self.rnn(un)
-            return self.out(h)
-        return self._narx_forward(un, yn_teacher)
+            return ElmanBPTT.apply(un, r.weight_ih_l0, r.weight_hh_l0, r.bias_ih_l0,
+                                   r.bias_hh_l0)
+        h, _ = self.rnn(un)
+        return h
+
+    def input_jacobian_norm(self, un: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """The controller's sensitivity ``J_k = d yhat_k / d u_k`` to ``(v_T, v_W)`` at every
+        sample, in normalised units, ``[B, T, 2, 2]`` (rows dh, w), from the normalised inputs
+        ``un`` and their hidden sequence ``h`` (:meth:`hidden_norm`): the derivative of one step with the state before it
+        held, as :class:`waam_model.core.fastpath.OnlinePredictor` gives it to the QP.
+        Differentiable in the weights. Simple RNN and GRU (ValueError for the others)."""
+        c = self.out.weight                                   # [2, H]
+        if self.structure == 'rnn':
+            w_u = self.rnn.weight_ih_l0[:, :N_U]              # [H, 2]
+            dh_du = (1.0 - h * h).unsqueeze(-1) * w_u         # [B, T, H, 2]
+        elif self.structure == 'gru':
+            hs = self.size
+            r_ = self.rnn
+            h_prev = torch.cat([torch.zeros_like(h[:, :1]), h[:, :-1]], dim=1)
+            gh = h_prev @ r_.weight_hh_l0.t() + r_.bias_hh_l0
+            gi = un @ r_.weight_ih_l0.t() + r_.bias_ih_l0
+            rz = torch.sigmoid(gi[..., :2 * hs] + gh[..., :2 * hs])
+            r, z = rz[..., :hs], rz[..., hs:]
+            ghn = gh[..., 2 * hs:]
+            n = torch.tanh(gi[..., 2 * hs:] + r * ghn)
+            a_n = (1.0 - z) * (1.0 - n * n)
+            a_r = a_n * ghn * r * (1.0 - r)
+            a_z = (h_prev - n) * z * (1.0 - z)
+            w = r_.weight_ih_l0[:, :N_U]
+            dh_du = (a_r.unsqueeze(-1) * w[:hs] + a_z.unsqueeze(-1) * w[hs:2 * hs]
+                     + a_n.unsqueeze(-1) * w[2 * hs:])
+        else:
+            raise ValueError(f'the input Jacobian in training is for the simple RNN and the '
+                             f'GRU, not {self.structure!r}')
+        return torch.einsum('yh,bthu->btyu', c, dh_du)
 
     def _narx_forward(self, un: torch.Tensor, yn_teacher: Optional[torch.Tensor]) -> torch.Tensor:
         n = self.size

@@ -26,6 +26,13 @@ from tqdm.auto import tqdm
 from .dataset import pad_batch, Sequence
 from .models import ProcessModel
 
+#: Least size of a sensitivity entry, in normalised units (output SDs per input SD), that
+#: the sensitivity prior asks for with the process's sign. The shipped paper-input model has
+#: |J| of 0.1-1 in these units.
+SENSITIVITY_MARGIN = 0.02
+#: Structures whose training can take the sensitivity prior.
+PRIOR_STRUCTURES = ('rnn', 'gru')
+
 # s between two progress frames written into a file (not a terminal)
 PROGRESS_FILE_INTERVAL_S = 30.0
 
@@ -87,12 +94,14 @@ class Batch:
         self.yn = torch.nan_to_num(self.yn_teacher, nan=0.0)
         self.lengths = lengths
         self.n_valid = float(self.mask.sum().item())
+        t = torch.arange(self.un.shape[1], device=dev)
+        self.tmask = (t[None, :] < torch.as_tensor(lengths, device=dev)[:, None]).to(ref.dtype)
 
     def subset(self, idx: torch.Tensor) -> 'Batch':
         """Rows ``idx`` of the batch (a shallow copy)."""
         b = copy.copy(self)
-        b.un, b.yn, b.yn_teacher, b.mask = (self.un[idx], self.yn[idx], self.yn_teacher[idx],
-                                            self.mask[idx])
+        b.un, b.yn, b.yn_teacher, b.mask, b.tmask = (
+            self.un[idx], self.yn[idx], self.yn_teacher[idx], self.mask[idx], self.tmask[idx])
         b.lengths = self.lengths[idx.cpu().numpy()]
         b.n_valid = float(b.mask.sum().item())
         return b
@@ -117,6 +126,36 @@ def batch_loss(model: ProcessModel, batch: Batch, teacher_forcing: bool = False)
     return masked_mse(model.forward_norm(batch.un, tf), batch)
 
 
+def sensitivity_penalty(model: ProcessModel, un: torch.Tensor, h: torch.Tensor,
+                        batch: Batch, margin: float = SENSITIVITY_MARGIN) -> torch.Tensor:
+    """Mean over the samples of ``batch`` of ``sum_ij relu(margin - s_ij J_ij)^2``: how far the
+    model's one-step sensitivity ``J = d yhat / d u`` (normalised units,
+    :meth:`ProcessModel.input_jacobian_norm`) falls short of the process's signs ``s``
+    (:data:`waam_model.core.analysis.PRIOR_SIGNS`: more wire higher and wider, faster travel
+    lower and narrower) by at least ``margin``. Entries of an output the model does not
+    predict or of an input the data did not vary are left out."""
+    from .analysis import PRIOR_SIGNS
+    jac = model.input_jacobian_norm(un, h)
+    signs = torch.as_tensor(PRIOR_SIGNS, dtype=jac.dtype, device=jac.device)
+    out_act = torch.tensor([1.0 if a else 0.0 for a in model.outputs_active],
+                           dtype=jac.dtype, device=jac.device)
+    active = out_act[:, None] * model.u_active[None, :2].to(jac.device)
+    short = torch.relu(margin - signs * jac) * active
+    per_sample = (short * short).sum(dim=(-1, -2))
+    return (per_sample * batch.tmask).sum() / batch.tmask.sum().clamp(min=1.0)
+
+
+def prior_loss(model: ProcessModel, batch: Batch, weight: float,
+               margin: float = SENSITIVITY_MARGIN) -> torch.Tensor:
+    """:func:`masked_mse` of a recurrent model plus ``weight`` times its
+    :func:`sensitivity_penalty`, from one forward pass."""
+    h = model.hidden_norm(batch.un)
+    loss = masked_mse(model.out(h), batch)
+    if weight > 0.0:
+        loss = loss + weight * sensitivity_penalty(model, batch.un, h, batch, margin)
+    return loss
+
+
 def _resolve_device(device: str) -> torch.device:
     if device == 'auto':
         return torch.device('cuda' if torch.cuda.is_available() else 'cpu')
@@ -131,7 +170,9 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
           seed: int = 0, progress: bool = True, device: str = 'cpu', log_every: int = 10,
           batch_size: Optional[int] = None, lr_min_frac: float = 0.1, grad_clip: float = 1.0,
           weight_decay: float = 0.0, teacher_forcing: bool = False,
-          restore_best: bool = True, patience: Optional[int] = None) -> TrainResult:
+          restore_best: bool = True, patience: Optional[int] = None,
+          sensitivity_prior: float = 0.0,
+          sensitivity_margin: float = SENSITIVITY_MARGIN) -> TrainResult:
     """Train ``model`` in place on whole-layer sequences.
 
     Args:
@@ -153,6 +194,10 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
         restore_best: load ``best_state`` into the model before returning.
         patience: with validation data, stop once this many epochs have passed without a
             new best validation MSE (``None`` or 0: run every epoch).
+        sensitivity_prior: weight of :func:`sensitivity_penalty` in the training loss (0:
+            the paper's MSE alone); simple RNN and GRU. The model selection stays on the
+            validation MSE.
+        sensitivity_margin: the penalty's margin (normalised units).
     """
     train_seqs = list(train_seqs)
     val_seqs = list(val_seqs) if val_seqs else []
@@ -160,6 +205,15 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
         raise ValueError('no training sequences')
     if epochs < 1:
         raise ValueError(f'epochs must be >= 1, got {epochs}')
+    if not (math.isfinite(sensitivity_prior) and sensitivity_prior >= 0.0):
+        raise ValueError(f'sensitivity_prior must be a finite number >= 0, got '
+                         f'{sensitivity_prior!r}')
+    if not (math.isfinite(sensitivity_margin) and sensitivity_margin >= 0.0):
+        raise ValueError(f'sensitivity_margin must be a finite number >= 0, got '
+                         f'{sensitivity_margin!r}')
+    if sensitivity_prior > 0.0 and model.structure not in PRIOR_STRUCTURES:
+        raise ValueError(f'the sensitivity prior trains the structures '
+                         f'{", ".join(PRIOR_STRUCTURES)}, not {model.structure!r}')
     dev = _resolve_device(device)
     orig_dev = model.u_mean.device
     model.to(dev)
@@ -196,7 +250,10 @@ def train(model: ProcessModel, train_seqs: List[Sequence],
                 if sub.n_valid == 0:
                     continue
                 opt.zero_grad(set_to_none=True)
-                loss = batch_loss(model, sub, teacher_forcing)
+                if sensitivity_prior > 0.0:
+                    loss = prior_loss(model, sub, sensitivity_prior, sensitivity_margin)
+                else:
+                    loss = batch_loss(model, sub, teacher_forcing)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f'non-finite training loss at epoch {epoch}')
                 loss.backward()

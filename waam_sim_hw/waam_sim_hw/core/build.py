@@ -116,6 +116,78 @@ class BuildResult:
         return '\n'.join(lines)
 
 
+#: Relative input step, window and settling time of :func:`plant_sensitivity`.
+SENSITIVITY_REL_STEP = 0.05
+SENSITIVITY_WINDOW_S = 1.0
+SENSITIVITY_SETTLE_S = 1.0
+SENSITIVITY_POINTS = 9
+
+
+def plant_sensitivity(plant, robot: SimRobot, u, control_period: float = 0.1,
+                      rel_step: float = SENSITIVITY_REL_STEP,
+                      window: float = SENSITIVITY_WINDOW_S,
+                      settle: float = SENSITIVITY_SETTLE_S) -> np.ndarray:
+    """The plant's own sensitivity ``d [dh, w] / d [v_T, v_W]`` [2, 2] about the control
+    period about to run, by forward differences on copies (the plant and robot are not
+    touched).
+
+    Three copies of the plant and the robot run from their present state for ``window``
+    seconds, one at ``u`` (m/s), one with each input raised by ``rel_step`` of its value,
+    then ``settle`` seconds more at ``u`` (the pool freezes what it holds); the layer's dh
+    and w are averaged (``surface``, :data:`SENSITIVITY_POINTS` points) over the stretch the
+    window laid at ``u``. The input is held over a window because a plant's bead answers an
+    input over its pool's length, not within one period (the one-period change is below its
+    noise at low travel speeds). The copies draw the same noise (the plant's random state is
+    copied with it). Rows dh, w; columns v_T, v_W; m / (m/s). A window cut short by the path
+    end is read over what it laid. Raises ValueError for a non-positive or non-finite input.
+    """
+    u = np.asarray(u, dtype=float).reshape(2)
+    if not (np.all(np.isfinite(u)) and np.all(u > 0.0)):
+        raise ValueError('plant_sensitivity needs positive finite inputs, got %r' % (u,))
+    if not (math.isfinite(rel_step) and rel_step > 0.0):
+        raise ValueError('rel_step must be > 0, got %r' % (rel_step,))
+    if not (math.isfinite(window) and window >= control_period and math.isfinite(settle)
+            and settle >= 0.0):
+        raise ValueError('window must be >= one period and settle >= 0, got %r, %r'
+                         % (window, settle))
+    import copy
+    dt = control_period / SUBSTEPS_PER_PERIOD
+    direction = robot.direction
+    s0 = robot.s
+    n_window = max(int(round(window / control_period)), 1)
+    n_settle = max(int(round(settle / control_period)), 0)
+
+    def run(u_window):
+        p, r = copy.deepcopy(plant), copy.deepcopy(robot)
+        s_end = None
+        for j in range(n_window + n_settle):
+            if r.at_end:
+                break
+            v_t, v_w = (u_window if j < n_window else u)
+            r.set_speed(float(v_t))
+            for _ in range(SUBSTEPS_PER_PERIOD):
+                p.step(dt, r.s, r.speed, float(v_w), True)
+                r.step(dt)
+            if j == n_window - 1:
+                s_end = r.s
+        return p, (r.s if s_end is None else s_end)
+
+    base, s_end = run(u)
+    points = s0 + (s_end - s0) * (np.arange(SENSITIVITY_POINTS) + 0.5) / SENSITIVITY_POINTS
+
+    def read(p):
+        geo = np.array([p.surface(float(x)) for x in points])
+        return np.array([np.mean(geo[:, 0] - geo[:, 2]), np.mean(geo[:, 1])])
+
+    y0 = read(base)
+    jac = np.zeros((2, 2))
+    for j in range(2):
+        du = np.zeros(2)
+        du[j] = rel_step * u[j]
+        jac[:, j] = (read(run(u + du)[0]) - y0) / du[j]
+    return jac
+
+
 def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
                         torch_speed: float = 0.0075, wire_feed_rate: float = 0.0635,
                         control_period: float = 0.1, dwell: float = 45.0, seed: int = 0,

@@ -50,7 +50,7 @@ from waam_controller.core.stats import (build_summary, layer_statistics, LayerSt
 from waam_controller.core.strategies import make_strategy, MODEL_STRATEGIES, TickContext
 from waam_controller.core.targets import layer_target, LayerPlanner, PreviousLayer, target_position
 
-__all__ = ['ClosedLoopResult', 'LayerTrace', 'simulate_build']
+__all__ = ['ClosedLoopResult', 'LayerTrace', 'sensitivity_agreement', 'simulate_build']
 
 
 @dataclass
@@ -83,6 +83,10 @@ class ClosedLoopResult:
     feedforward: List[dict] = field(default_factory=list)
     ends: List[dict] = field(default_factory=list)      # the end programs, layer by layer
     build_time: float = 0.0                             # s, layers, crater fills and waits
+    # every `sensitivity_every`-th period of a model strategy: {'layer', 'k', 's' (torch
+    # position at the period's start, m), 'u' (the command, m/s), 'model': the
+    # J the QP acted on [2, 2], 'plant': the plant's own (plant_sensitivity)}, m / (m/s)
+    sensitivity: List[dict] = field(default_factory=list)
 
     def end_steps(self, zone: float = 0.005, margin: float = 0.01) -> tuple:
         """(first, last) [m]: the finished wall's mean height over the first and the last
@@ -106,7 +110,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                    horizon=(1, 1), start_input: str = 'nominal',
                    start_regularisation: Optional[float] = None,
                    ends: Optional[EndProgramConfig] = None,
-                   interpass: Optional[tuple] = None) -> ClosedLoopResult:
+                   interpass: Optional[tuple] = None,
+                   sensitivity_every: int = 0) -> ClosedLoopResult:
     """Build `n_layers` of a thin wall in process with one strategy.
 
     Args:
@@ -142,6 +147,11 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         interpass: (T_ip [degC], min, max dwell [s]): each layer waits until the
             temperature proxy at its start point is at or below T_ip (instead of
             `dwell`).
+        sensitivity_every: with a model strategy, every this many control periods (0:
+            never) the J the QP acts on is recorded beside the plant's own finite-difference
+            sensitivity of that period (`waam_sim_hw.core.build.plant_sensitivity`, on
+            copies; the build itself is unchanged): `ClosedLoopResult.sensitivity`,
+            summarised by `sensitivity_agreement`.
     """
     if start_input not in ('nominal', 'model'):
         raise ValueError("start_input %r is invalid; allowed: 'model', 'nominal'"
@@ -149,7 +159,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     horizon_param = tuple(int(n) for n in horizon)
     if len(horizon_param) != 2 or any(n < 0 or n > 50 for n in horizon_param):
         raise ValueError('horizon %r is invalid; allowed: 2 integers in [0, 50]' % (horizon,))
-    from waam_sim_hw.core.build import run_open_loop_build
+    from waam_sim_hw.core.build import plant_sensitivity, run_open_loop_build
     from waam_sim_hw.core.plant import ThinWallPlant
     from waam_sim_hw.core.robot import RobotParams, SimRobot
 
@@ -204,6 +214,11 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     end_log: List[dict] = []
     tune_log: List[dict] = []
     reasons: Dict[str, int] = {}
+    if int(sensitivity_every) != sensitivity_every or sensitivity_every < 0:
+        raise ValueError('sensitivity_every %r is invalid; allowed: an integer >= 0'
+                         % (sensitivity_every,))
+    robot = SimRobot(RobotParams(length=length))
+    sens_log: List[dict] = []
 
     def close_layer():
         """Trace of the layer just built, from the plant's maps of it."""
@@ -347,6 +362,11 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         if res.fell_back:
             st['fallbacks'] += 1
         u = np.array(res.sent, dtype=float)
+        if (sensitivity_every and prediction is not None and k % sensitivity_every == 0
+                and np.all(u > 0.0)):
+            sens_log.append({'layer': layer_, 'k': k, 's': float(s_now), 'u': u.copy(),
+                             'model': np.asarray(prediction[1], dtype=float).copy(),
+                             'plant': plant_sensitivity(plant, robot, u, period)})
         s_end = min(max(s_now + direction * float(u[0]) * period, 0.0), length)
         st['rows'].append((s_end, u, np.asarray(out.predicted_y, dtype=float),
                            np.asarray(out.y_target, dtype=float), c_next))
@@ -361,7 +381,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
         st['cf_feed'] = crater_fill_feed(le, float(st['rows'][-1][1][1]), float(cfg.u_min[1]))
         return le.crater_fill_time, st['cf_feed']
 
-    build = run_open_loop_build(plant, SimRobot(RobotParams(length=length)), n_layers=n_layers,
+    build = run_open_loop_build(plant, robot, n_layers=n_layers,
                                 control_period=period, dwell=dwell, seed=seed,
                                 input_fn=input_fn,
                                 end_fn=end_fn if learner is not None else None,
@@ -378,7 +398,29 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             tr.y[:, 0], tr.predicted[:, 0], tr.predicted[:, 1], (), tr.fallbacks,
             edge_exclusion, period_width=tr.y[:, 1]))
     return ClosedLoopResult(strategy, stats, build_summary(stats), traces, s_grid, heights,
-                            tune_log, reasons, ff_log, end_log, float(build.sim_time))
+                            tune_log, reasons, ff_log, end_log, float(build.sim_time),
+                            sens_log)
+
+
+def sensitivity_agreement(records: List[dict], identified=(True, True),
+                          outputs=(True, True)) -> Dict[str, float]:
+    """Share of the recorded control periods (`ClosedLoopResult.sensitivity`) in which the
+    model's J has the sign of the plant's own, per entry ('dh/v_T', ...; an output the model
+    does not predict or an input it did not identify is left out), with 'periods', and the
+    share in which the plant's own agrees with the process's prior signs
+    (`waam_model.core.analysis.PRIOR_SIGNS`) as 'plant_prior/dh/v_T', ... ."""
+    from waam_model.core.analysis import PRIOR_SIGNS, SENSITIVITY_NAMES
+    out: Dict[str, float] = {'periods': len(records)}
+    if not records:
+        return out
+    jm = np.stack([r['model'] for r in records])
+    jp = np.stack([r['plant'] for r in records])
+    for (y, u), (i, j) in zip(SENSITIVITY_NAMES, ((0, 0), (0, 1), (1, 0), (1, 1))):
+        if not (outputs[i] and identified[j]):
+            continue
+        out[f'{y}/{u}'] = float(np.mean(jm[:, i, j] * jp[:, i, j] > 0.0))
+        out[f'plant_prior/{y}/{u}'] = float(np.mean(jp[:, i, j] * PRIOR_SIGNS[i, j] > 0.0))
+    return out
 
 
 @dataclass
