@@ -152,7 +152,6 @@ def plant_sensitivity(plant, robot: SimRobot, u, control_period: float = 0.1,
                          % (window, settle))
     import copy
     dt = control_period / SUBSTEPS_PER_PERIOD
-    direction = robot.direction
     s0 = robot.s
     n_window = max(int(round(window / control_period)), 1)
     n_settle = max(int(round(settle / control_period)), 0)
