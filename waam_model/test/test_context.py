@@ -164,9 +164,10 @@ def _run_train(argv):
     return args.func(args)
 
 
-def _lab_csv(path, n_builds=2, n_layers=8):
+def _lab_csv(path, n_builds=2, n_layers=8, speed_exponent=0.5):
     """Per-segment walls as a lab logs them: constant v_W, no width, dh anti-correlated
-    with the previous layer's at the same place."""
+    with the previous layer's at the same place (and with v_T as its power
+    ``-speed_exponent``)."""
     rng = np.random.default_rng(5)
     rows = ['build,layer,direction,s,v_T,v_W,dh,w']
     for b in range(1, n_builds + 1):
@@ -175,7 +176,7 @@ def _lab_csv(path, n_builds=2, n_layers=8):
             d = 1 if layer % 2 == 0 else -1
             s = (np.arange(24) + 0.5) * 0.1 / 24
             vt = rng.choice([0.004, 0.008, 0.014], 24)
-            dh = 0.0015 * (0.008 / vt) ** 0.5 - 0.5 * (prev - 0.0015) \
+            dh = 0.0015 * (0.008 / vt) ** speed_exponent - 0.5 * (prev - 0.0015) \
                 + 1e-4 * rng.standard_normal(24)
             order = np.arange(24) if d > 0 else np.arange(24)[::-1]
             for i in order:
@@ -190,7 +191,8 @@ def test_train_on_lab_walls_warns_and_says_so_in_the_metadata(tmp_path, capsys):
     csv = _lab_csv(tmp_path / 'walls.csv')
     out, js = tmp_path / 'out', tmp_path / 'train.json'
     assert _run_train(['train', csv, '--out', out, '--epochs', 60, '--size', 4,
-                       '--test-builds', '2', '--no-progress', '--json', js]) == 0
+                       '--test-builds', '2', '--no-progress', '--json', js,
+                       '--model-inputs', 'context']) == 0
     cap = capsys.readouterr()
     assert 'path segments' in cap.out and 'prev_dh' in cap.out
     assert 'v_W does not vary' in cap.err and 'no measurement of w' in cap.err
@@ -207,6 +209,20 @@ def test_train_on_lab_walls_warns_and_says_so_in_the_metadata(tmp_path, capsys):
     assert set(check) == {'dh/v_T', 'samples', 'fit_for_control'}   # v_W, w: not identified
     assert 0.0 <= check['dh/v_T'] <= 1.0 and rep['control_check'] == check
     assert 'sensitivity signs' in cap.out
+
+
+def test_the_paper_inputs_by_default_and_a_pointer_to_the_context(tmp_path, capsys):
+    """By default the model sees v_T, v_W; on walls whose dh they do not explain (a
+    scan-difference pattern from layer to layer) the job says the context may."""
+    csv = _lab_csv(tmp_path / 'walls.csv', speed_exponent=0.0)
+    out = tmp_path / 'out'
+    assert _run_train(['train', csv, '--out', out, '--epochs', 60, '--size', 4,
+                       '--no-progress']) == 0
+    cap = capsys.readouterr()
+    assert 'model inputs: v_T, v_W\n' in cap.out
+    assert 'explain little' in cap.out and '--model-inputs context' in cap.out
+    model, meta = load_model(out / 'rnn4.pt')
+    assert meta['inputs'] == ['v_T', 'v_W'] and 'direction' not in model.inputs
 
 
 @pytest.mark.parametrize('argv, message', [

@@ -39,6 +39,7 @@ def trained(tmp_path_factory):
     csv = _lab_csv(root / 'walls.csv', n_builds=3, n_layers=6)
     out, js = root / 'm', root / 'train.json'
     assert run(['train', csv, '--out', out, '--epochs', 40, '--size', 4, '--test-builds', '2',
+                '--model-inputs', 'context',
                 '--no-progress', '--json', js]) == 0
     return csv, out / 'rnn4.pt', json.loads(js.read_text())
 

@@ -70,7 +70,7 @@ def test_train_writes_model_loglog_dataset_and_json(tmp_path, inputs, capsys):
     model, meta = load_model(out / 'rnn16.pt')
     assert meta['version'] == 1 and meta['data_fingerprint'] == rep['data_fingerprint']
     assert set(meta['metrics']) == {'mse_norm', 'mae_dh', 'mae_w', 'p95_dh', 'p95_w', 'epochs',
-                                    'seconds', 'training'}
+                                    'seconds', 'training', 'sensitivity_prior'}
     assert meta['metrics']['epochs'] == 30 and meta['created']
     assert meta['metrics']['training'] == 'bptt'     # a recurrent model
     again = evaluate(model, ds.val_sequences())

@@ -14,7 +14,7 @@ from typing import List
 from waam_common.tables import format_table
 
 from waam_model.core import compute_normalisation, evaluate, make_model, select, train
-from waam_model.core.context import PAPER_INPUTS
+from waam_model.core.context import available, PAPER_INPUTS
 
 
 def input_sets(context: List[str]) -> List[tuple]:
@@ -32,7 +32,11 @@ def run_context_ablation(args: argparse.Namespace, ds, tools) -> int:
     tr, va = ds.train_sequences(), ds.val_sequences()
     te = select(ds.sequences, ds.split.get('test', []))
     structure, size = args.structures[0], args.sizes[0]
-    context = list(tools.model_inputs(args, tr)[2:])
+    if args.model_inputs.strip() in ('paper', 'context'):
+        have = available(tr)
+        context = [n for n in tools.ABLATION_CONTEXT if n in have]
+    else:
+        context = list(tools.model_inputs(args, tr)[2:])
     runs = []
     for label, inputs in input_sets(context):
         norm = compute_normalisation(tr, inputs)

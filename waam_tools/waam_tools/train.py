@@ -76,8 +76,18 @@ from waam_model.data import load_sequences
 #: Default weight of the sensitivity prior in the training loss.
 SENSITIVITY_PRIOR = 0.0
 
-#: Context a model gets with ``--model-inputs context`` (what the data have of these).
-DEFAULT_CONTEXT = tuple(n for n in CONTEXT_NAMES if n != 'layer')
+#: Context a model gets with ``--model-inputs context`` (what the data have of these): the
+#: direction of travel is left out (on the real walls of docs/RESULTS.md it lowered no
+#: validation error), and the layer index (it does not carry over to a taller build).
+DEFAULT_CONTEXT = tuple(n for n in CONTEXT_NAMES if n not in ('layer', 'direction'))
+#: Context `waam ablation --context` ranks (what the data have of these).
+ABLATION_CONTEXT = tuple(n for n in CONTEXT_NAMES if n != 'layer')
+#: Default of ``--model-inputs``: the inputs of the model that controls best (docs/RESULTS.md,
+#: models for control).
+DEFAULT_MODEL_INPUTS = 'paper'
+#: A paper-input model whose validation MSE is above this share of the outputs' variance
+#: explains little of the data: `waam train` points to the context.
+LITTLE_EXPLAINED = 0.8
 
 METRIC_KEYS = ('mse_norm', 'mae_dh', 'p95_dh', 'mae_w', 'p95_w')
 ERROR_SIZE = 16
@@ -216,12 +226,14 @@ def _add_common(p: argparse.ArgumentParser, epochs_help: str) -> None:
                         'back, backpropagation through time; about 25x slower per epoch on a CPU). '
                         'Validation, model selection and the errors are in free run either '
                         'way (default: %(default)s)')
-    p.add_argument('--model-inputs', default='context', metavar='SET',
-                   help='what the model sees: "paper" (v_T, v_W only), "context" (v_T, v_W '
-                        'and whatever of ' + ', '.join(DEFAULT_CONTEXT) + ' the data have), '
-                        'or a comma-separated list starting v_T,v_W (names: see '
-                        'waam_model.core.context; "layer" only when listed) '
-                        '(default: %(default)s)')
+    p.add_argument('--model-inputs', default=DEFAULT_MODEL_INPUTS, metavar='SET',
+                   help='what the model sees: "paper" (v_T, v_W only: the model that '
+                        'controls best on the simulated cell and its plant panel), "context" '
+                        '(v_T, v_W and whatever of ' + ', '.join(DEFAULT_CONTEXT) + ' the '
+                        'data have: better predictions, check the closed loop before '
+                        'controlling with it), or a comma-separated list starting v_T,v_W '
+                        '(names: see waam_model.core.context; "direction" and "layer" only '
+                        'when listed) (default: %(default)s)')
     p.add_argument('--test-builds', type=_csv_list(str, 'build'), default=[], metavar='IDS',
                    help='builds held out of training and of model selection; their errors '
                         'are reported as the test figures (comma-separated build ids)')
@@ -450,6 +462,13 @@ def _train_job(args: argparse.Namespace) -> int:
         ll_path.unlink(missing_ok=True)  # no stale baseline from an earlier run
         ll_path = None
     ll_met = loglog_metrics(ll, va, norm['y_std']) if ll is not None else None
+    if len(inputs) == 2 and math.isfinite(met['mse_norm']) and met['mse_norm'] > LITTLE_EXPLAINED:
+        have = [n for n in DEFAULT_CONTEXT if n in available(tr)]
+        print(f'note: v_T and v_W explain little of these data (validation MSE '
+              f'{met["mse_norm"]:.2f} of the outputs\' variance)'
+              + (f'; the process context ({", ".join(have)}) may explain more: '
+                 f'`--model-inputs context`, then check that model in closed loop before '
+                 f'controlling with it' if have else ''))
     ll_test = loglog_metrics(ll, te, norm['y_std']) if ll is not None and te else None
     print(f'{name} trained for {res.epochs_run} of {args.epochs} epochs on {res.device} in '
           f'{res.seconds:.1f} s (best epoch {res.best_epoch}), validation MSE (normalised) '
