@@ -212,15 +212,15 @@ def test_train_on_lab_walls_warns_and_says_so_in_the_metadata(tmp_path, capsys):
 
 
 def test_the_paper_inputs_by_default_and_a_pointer_to_the_context(tmp_path, capsys):
-    """By default the model sees v_T, v_W; on walls whose dh they do not explain (a
-    scan-difference pattern from layer to layer) the job says the context may."""
+    """By default the model sees v_T, v_W; on data that have context the job says so, with
+    the model's error beside that of a constant."""
     csv = _lab_csv(tmp_path / 'walls.csv', speed_exponent=0.0)
     out = tmp_path / 'out'
     assert _run_train(['train', csv, '--out', out, '--epochs', 60, '--size', 4,
                        '--no-progress']) == 0
     cap = capsys.readouterr()
     assert 'model inputs: v_T, v_W\n' in cap.out
-    assert 'explain little' in cap.out and '--model-inputs context' in cap.out
+    assert 'also have context (prev_dh' in cap.out and '--model-inputs context' in cap.out
     model, meta = load_model(out / 'rnn4.pt')
     assert meta['inputs'] == ['v_T', 'v_W'] and 'direction' not in model.inputs
 

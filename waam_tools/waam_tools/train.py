@@ -85,9 +85,6 @@ ABLATION_CONTEXT = tuple(n for n in CONTEXT_NAMES if n != 'layer')
 #: Default of ``--model-inputs``: the inputs of the model that controls best (docs/RESULTS.md,
 #: models for control).
 DEFAULT_MODEL_INPUTS = 'paper'
-#: A paper-input model whose validation MSE is above this share of the outputs' variance
-#: explains little of the data: `waam train` points to the context.
-LITTLE_EXPLAINED = 0.8
 
 METRIC_KEYS = ('mse_norm', 'mae_dh', 'p95_dh', 'mae_w', 'p95_w')
 ERROR_SIZE = 16
@@ -416,6 +413,14 @@ ERROR_HEADERS = ('model', 'mean abs err dh [mm]', 'p95 abs err dh [mm]', 'mean a
                  'p95 abs err w [mm]')
 
 
+def _mean_error(seqs: list, norm: dict) -> float:
+    """Mean absolute error of dh [m] on ``seqs`` of a constant prediction, the training mean
+    (NaN without measured dh)."""
+    dh = np.concatenate([q.y[:, 0] for q in seqs])
+    dh = dh[np.isfinite(dh)]
+    return float(np.mean(np.abs(dh - norm['y_mean'][0]))) if dh.size else math.nan
+
+
 # -------------------------------------------------------------------------- train
 def _train_job(args: argparse.Namespace) -> int:
     """``waam train``: one model plus the log-log baseline; see the module docstring."""
@@ -462,13 +467,13 @@ def _train_job(args: argparse.Namespace) -> int:
         ll_path.unlink(missing_ok=True)  # no stale baseline from an earlier run
         ll_path = None
     ll_met = loglog_metrics(ll, va, norm['y_std']) if ll is not None else None
-    if len(inputs) == 2 and math.isfinite(met['mse_norm']) and met['mse_norm'] > LITTLE_EXPLAINED:
-        have = [n for n in DEFAULT_CONTEXT if n in available(tr)]
-        print(f'note: v_T and v_W explain little of these data (validation MSE '
-              f'{met["mse_norm"]:.2f} of the outputs\' variance)'
-              + (f'; the process context ({", ".join(have)}) may explain more: '
-                 f'`--model-inputs context`, then check that model in closed loop before '
-                 f'controlling with it' if have else ''))
+    have = [n for n in DEFAULT_CONTEXT if n in available(tr)] if len(inputs) == 2 else []
+    if have:
+        print(f'note: the data also have context ({", ".join(have)}); with the paper\'s inputs '
+              f'the mean abs error of dh is {1e3 * met["mae_dh"]:.3f} mm against '
+              f'{1e3 * _mean_error(va if va else tr, norm):.3f} mm for the training mean. '
+              f'`--model-inputs context` predicts with the context; check that model in '
+              f'closed loop before controlling with it')
     ll_test = loglog_metrics(ll, te, norm['y_std']) if ll is not None and te else None
     print(f'{name} trained for {res.epochs_run} of {args.epochs} epochs on {res.device} in '
           f'{res.seconds:.1f} s (best epoch {res.best_epoch}), validation MSE (normalised) '
