@@ -11,9 +11,11 @@ from waam_tools.cli import main
 def test_offline_panel_writes_per_plant_figures_ratios_and_the_plot(tmp_path, capsys):
     out, png = tmp_path / 'panel.json', tmp_path / 'panel.png'
     assert main(['offline', '--panel', '0-2', '--layers', '2', '--strategies',
-                 'baseline,rnn_adaptive', '--json', str(out), '--plot', str(png)]) == 0
+                 'baseline,rnn_adaptive', '--json', str(out), '--plot', str(png),
+                 '--sensitivity-every', '20']) == 0
     text = capsys.readouterr().out
     assert 'panel of 3 plants' in text and 'worst h / base' in text
+    assert "as the plant's own" in text and '| plant ' in text
     doc = json.loads(out.read_text())
     assert doc['seeds'] == [0, 1, 2]
     assert [p['family'] for p in doc['plants']] == ['thin_wall', 'fd_wall', 'rosenthal']
@@ -29,6 +31,10 @@ def test_offline_panel_writes_per_plant_figures_ratios_and_the_plot(tmp_path, ca
     assert entry['height_below_baseline'] == pytest.approx(
         sum(r < 1.0 for r in ratios) / 3)
     assert png.stat().st_size > 1000
+    for r in res:   # the signs compared on the model strategy's builds only
+        assert (r['sensitivity'] is None) == (r['strategy'] == 'baseline')
+        if r['sensitivity'] is not None:
+            assert r['sensitivity']['periods'] > 0 and 0.0 <= r['sensitivity']['w/v_W'] <= 1.0
 
 
 @pytest.mark.parametrize('argv', [['--panel', 'x'], ['--panel', '3-1'],

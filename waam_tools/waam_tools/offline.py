@@ -219,12 +219,12 @@ def out_dir_problem(path, option: str = '--out') -> str:
 SENSITIVITY_KEYS = ('dh/v_T', 'dh/v_W', 'w/v_T', 'w/v_W')
 
 
-def sensitivity_table(rows) -> str:
-    """The table of ``--sensitivity-every``: rows [label, strategy, periods, 4 shares]."""
+def sensitivity_table(rows, first: str = 'parameters') -> str:
+    """The table of ``--sensitivity-every``: rows [label, strategy, periods, 4 shares]
+    (``first``: the label's header)."""
     return ('sensitivity signs of the model (the J the QP acted on) as the plant\'s own '
             '(finite differences), share of the control periods checked\n'
-            + format_table(['parameters', 'strategy', 'periods'] + list(SENSITIVITY_KEYS),
-                           rows))
+            + format_table([first, 'strategy', 'periods'] + list(SENSITIVITY_KEYS), rows))
 
 
 def check_args(args) -> str:

@@ -219,7 +219,7 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
         '-' if k not in r['sensitivity'] else '%.0f %%' % (100 * r['sensitivity'][k])
         for k in SENSITIVITY_KEYS] for r in results if r.get('sensitivity')]
     if sens_rows:
-        print(sensitivity_table(sens_rows).replace('parameters', 'plant', 1))
+        print(sensitivity_table(sens_rows, 'plant'))
     print('%d builds in %.0f s (%d jobs)' % (len(results), wall, args.jobs))
     if args.plot:
         plot(summary, args.plot, 'panel %s, %d plants, %d layers' % (args.panel, len(seeds),
