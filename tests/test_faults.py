@@ -135,18 +135,10 @@ SCANNER_FAULTS = {
 }
 
 
-@pytest.mark.parametrize('fault', sorted(SCANNER_FAULTS))
-def test_scanner_fault_mid_layer(tmp_path, fault):
-    """The scanner misbehaves for 1 s, 3 s into the layer, then recovers."""
+def _check_scanner_fault(fault, geoms, steps, fallbacks):
+    """The checks of one layer with `fault` injected 3 s in for 1 s: what its geometries,
+    its control steps and its fallback count must show."""
     expected, invalid = SCANNER_FAULTS[fault]
-    pdir = params_dir(tmp_path, 'waam_scanner', 'line_scanner', fault=fault, fault_layer=0,
-                      fault_start=3.0, fault_duration=1.0)
-    result, _, _ = run_build(tmp_path, 'rnn', layers=1, dwell=1.0,
-                             extra=['--params-dir', pdir])
-    assert result['success'], result['message']
-    topics = read_bag(result['bag'])
-    check_commands(topics, 'rnn')
-    geoms = [m for _, m in topics['/bead_geometry']]
     valid = [g for g in geoms if g.valid]
     # nothing unreadable is reported as a measurement, and the measurements are plausible
     assert valid and all(np.isfinite([g.layer_height, g.width, g.total_height]).all()
@@ -167,20 +159,43 @@ def test_scanner_fault_mid_layer(tmp_path, fault):
         assert window.any() and not any(bad)
     later = [g.valid for g, a in zip(geoms, after) if a]
     assert later and np.mean(later) > 0.9, 'the measurement recovers after the fault'
-    msgs = diagnostics(topics)
-    if expected:
-        assert any(expected in m for m in msgs), msgs
-    steps = [m for _, m in topics['/control_step'] if m.fallback_reason]
     if fault == 'oversized':
         # 1 s of lines 100 times too long (128 kB each, 250 per s) is 20 times heavier at
         # the simulator's 20x real time: on 2 cores a prediction can miss its 50 ms
         # deadline while the flood lasts. The controller must then fall back safely (the
-        # commands were checked above), and only then.
+        # commands are checked for the whole build), and only then.
         assert all(s.fallback_reason == 'missing_prediction' and 28 <= s.period <= 45
                    for s in steps), [(s.period, s.fallback_reason) for s in steps]
     else:
-        assert result['layers'][0]['fallback_count'] == 0, \
-            [(s.period, s.fallback_reason) for s in steps]
+        assert fallbacks == 0, [(s.period, s.fallback_reason) for s in steps]
+
+
+def test_scanner_faults_mid_layer_one_per_layer(tmp_path):
+    """One build, one scanner fault per layer (`fault_sequence`): the scanner misbehaves for
+    1 s, 3 s into the layer, then recovers; every other layer of the build is clean of it."""
+    faults = sorted(SCANNER_FAULTS)
+    pdir = params_dir(tmp_path, 'waam_scanner', 'line_scanner',
+                      fault_sequence=','.join(faults), fault_layer=0, fault_start=3.0,
+                      fault_duration=1.0)
+    result, _, _ = run_build(tmp_path, 'rnn', layers=len(faults), dwell=45.0,
+                             extra=['--params-dir', pdir])
+    assert result['success'], result['message']
+    topics = read_bag(result['bag'])
+    check_commands(topics, 'rnn')
+    msgs = diagnostics(topics)
+    failed = {}
+    for layer, fault in enumerate(faults):
+        geoms = [m for _, m in topics['/bead_geometry'] if m.layer == layer]
+        steps = [m for _, m in topics['/control_step']
+                 if m.layer == layer and m.fallback_reason]
+        try:
+            _check_scanner_fault(fault, geoms, steps,
+                                 result['layers'][layer]['fallback_count'])
+            expected = SCANNER_FAULTS[fault][0]
+            assert not expected or any(expected in m for m in msgs), msgs
+        except AssertionError as err:
+            failed[fault] = str(err)[:2000]
+    assert not failed, failed
 
 
 def _uses_applied_feed(topics):

@@ -16,6 +16,7 @@
     test_wall_height: 0.0018  # m, stand-alone only: height of the static test wall
     test_wall_width: 0.0052  # m, stand-alone only: width of the static test wall
     fault: 'none'  # fault injection (tests): none, blackout, nan_heights, inf_points, empty, unsorted, oversized, duplicate, reorder
+    fault_sequence: ''  # fault injection (tests): comma-separated faults, one per layer from fault_layer on ('': fault alone)
     fault_layer: 0  # layer of the injected fault
     fault_start: 3.0  # s after the first line of that layer
     fault_duration: 1.0  # s the fault lasts

@@ -11,7 +11,7 @@ import numpy as np
 from rclpy.node import Node
 from waam_common import qos
 from waam_common.node_main import run_node
-from waam_common.params import declare_all, Param
+from waam_common.params import declare_all, Param, ParameterError
 from waam_interfaces.msg import LineProfile, TorchState
 
 from waam_scanner.conversions import to_float32_array
@@ -22,6 +22,16 @@ from waam_scanner.core.profile import lateral_grid, render_profile, ScannerParam
 #: 100 times the points; every line sent twice; pairs of lines sent in swapped order.
 FAULTS = ('none', 'blackout', 'nan_heights', 'inf_points', 'empty', 'unsorted', 'oversized',
           'duplicate', 'reorder')
+
+def parse_fault_sequence(text: str) -> list:
+    """The faults of `fault_sequence` (ParameterError naming it and the allowed names)."""
+    names = [t.strip() for t in str(text).split(',') if t.strip()]
+    bad = [n for n in names if n not in FAULTS]
+    if bad or (str(text).strip() and not names):
+        raise ParameterError("parameter 'fault_sequence': value %r is not allowed; allowed: "
+                             "comma-separated names from %s" % (text, ', '.join(FAULTS)))
+    return names
+
 
 PARAMS = [
     Param('rate', 250.0, 'Hz, line rate (stand-alone; in cell_sim the simulator sets it)',
@@ -43,6 +53,9 @@ PARAMS = [
     Param('fault', 'none', 'fault injection (tests): what the scanner does wrong for '
           '`fault_duration` seconds from `fault_start` seconds after the first line of layer '
           '`fault_layer`', choices=FAULTS),
+    Param('fault_sequence', '', 'fault injection (tests): comma-separated faults, one per '
+          'layer from `fault_layer` on, each for `fault_duration` seconds from `fault_start` '
+          '("" : `fault` alone)'),
     Param('fault_layer', 0, 'layer of the injected fault', 0, 100000),
     Param('fault_start', 3.0, 's after the first line of the layer', 0.0, 3600.0),
     Param('fault_duration', 1.0, 's the fault lasts', 0.0, 3600.0),
@@ -63,7 +76,9 @@ class LineScanner(Node):
         self._rng = np.random.default_rng(p['seed'])
         self._frame = p['frame_id']
         self._y = to_float32_array(lateral_grid(self.params))
-        self._fault = (p['fault'], p['fault_layer'], p['fault_start'], p['fault_duration'])
+        sequence = parse_fault_sequence(p['fault_sequence'])
+        self._fault = (tuple(sequence) if sequence else (p['fault'],), p['fault_layer'],
+                       p['fault_start'], p['fault_duration'])
         self._layer_t0 = {}         # layer -> stamp of its first line, s
         self._held = None           # 'reorder': the line held back
         self.faulty_lines = 0
@@ -130,12 +145,13 @@ class LineScanner(Node):
         self._pub.publish(m)
 
     def _active_fault(self, stamp, layer: int) -> str:
-        kind, f_layer, start, duration = self._fault
+        kinds, f_layer, start, duration = self._fault
         t = stamp.sec + stamp.nanosec * 1e-9
         t0 = self._layer_t0.setdefault(layer, t)
-        if kind == 'none' or layer != f_layer or not (start <= t - t0 < start + duration):
+        i = layer - f_layer
+        if not (0 <= i < len(kinds)) or not (start <= t - t0 < start + duration):
             return 'none'
-        return kind
+        return kinds[i]
 
     def _on_torch(self, msg: TorchState) -> None:
         self._torch = msg
