@@ -48,6 +48,25 @@ def test_in_process_campaign_writes_a_csv_that_trains(tmp_path):
                      '--out', str(tmp_path / 'train'))
     assert code == 0, log
     assert (tmp_path / 'train' / 'rnn16.pt').exists() and 'loglog' in log
+    # a context model judged in closed loop beside a paper-input model of the same split
+    js = tmp_path / 'ctx.json'
+    code, log = waam('train', summary['csv'], '--epochs', '3', '--size', '4', '--no-progress',
+                     '--model-inputs', 'context', '--closed-loop-check', '2',
+                     '--out', str(tmp_path / 'ctx'), '--json', str(js))
+    assert code == 0, log
+    check = json.load(open(js))['control_check']
+    loop = check['closed_loop']
+    assert loop['layers'] == 2 and loop['against'] == 'paper_inputs'
+    for key in ('model', 'paper_inputs', 'baseline'):
+        assert 0.0 < loop[key]['height_sd'] < 0.01 and 0.0 < loop[key]['width_sd'] < 0.01, key
+    mine, other = loop['model'], loop['paper_inputs']
+    assert loop['passed'] == (mine['height_sd'] <= other['height_sd']
+                              and mine['width_sd'] <= other['width_sd'])
+    signs = all(v >= 0.95 for k, v in check.items() if '/' in k)
+    assert check['fit_for_control'] == (signs and loop['passed'])
+    assert 'closed loop, 2 layers' in log
+    from waam_model.core.io import load_model
+    assert load_model(tmp_path / 'ctx' / 'rnn4.pt')[1]['control_check'] == check
 
 
 def test_experiment_writes_bags_table_and_report(tmp_path):

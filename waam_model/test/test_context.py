@@ -229,6 +229,8 @@ def test_the_paper_inputs_by_default_and_a_pointer_to_the_context(tmp_path, caps
     (['--test-builds', '9'], 'no such build'),
     (['--model-inputs', 'v_T,v_W,temperature'], 'have no temperature'),
     (['--model-inputs', 'v_W,v_T'], 'start with v_T'),
+    (['--closed-loop-check', '2'], 'closed-loop check needs a model of dh and w'),
+    (['--closed-loop-check', '-1'], 'outside'),
 ])
 def test_train_refuses_impossible_requests_in_one_line(tmp_path, capsys, argv, message):
     csv = _lab_csv(tmp_path / 'walls.csv', n_layers=4)

@@ -248,14 +248,38 @@ def check_args(args) -> str:
     return json_path_problem(args.json) if args.json else ''
 
 
+def installed_params(params: str = '', prediction_params: str = '') -> dict:
+    """The node parameters `waam offline` builds with: geometry_controller's (or the file
+    `params`), rnn_prediction's horizon and layer start (or `prediction_params`'s) and
+    model_adapter's as ``model_adapter.NAME``, from the installed YAML files."""
+    from waam_tools.graph import config_path, read_node_params
+    base = read_node_params(params or config_path('waam_controller:geometry_controller.yaml'))
+    pred = read_node_params(prediction_params or config_path('waam_model:rnn_prediction.yaml'))
+    base.update({k: pred[k] for k in PREDICTION_PARAMS if k in pred})
+    adapter = read_node_params(config_path('waam_model:model_adapter.yaml'))
+    base.update({k: adapter[k.split('.', 1)[1]] for k in ADAPTER_PARAMS
+                 if k.split('.', 1)[1] in adapter})
+    return base
+
+
+def build_options(params: dict) -> tuple:
+    """(ControllerConfig, FeedbackConfig, simulate_build's other keyword arguments) of a
+    set of node parameters, each checked (ValueError naming what is wrong)."""
+    from waam_controller.core.feedback import FeedbackConfig
+    from waam_controller.core.qp import ControllerConfig
+    return (ControllerConfig.from_node_params(params).validate(),
+            FeedbackConfig.from_node_params(params).validate(),
+            dict(prediction_options(params), **end_options(params),
+                 finetune_options=adapter_options(params)))
+
+
 def cmd_offline(args) -> int:
     import torch
     from waam_tools.core.closed_loop import (model_loop_response, sensitivity_agreement,
                                              simulate_build)
-    from waam_controller.core.feedback import FEEDBACK_PARAMS, FeedbackConfig
-    from waam_controller.core.qp import ControllerConfig, NODE_PARAMS
+    from waam_controller.core.feedback import FEEDBACK_PARAMS
+    from waam_controller.core.qp import NODE_PARAMS
     from waam_sim_hw.core.protocol import load_plant
-    from waam_tools.graph import config_path, read_node_params
     from waam_model.core.io import load_model, ModelFileError
     from waam_model.core.loglog import LogLogModel
     from waam_model.defaults import DEFAULT_LOGLOG, DEFAULT_RNN, resolve
@@ -278,22 +302,8 @@ def cmd_offline(args) -> int:
         points = sweep_points(args.set, args.sweep,
                               {**NODE_PARAMS, **FEEDBACK_PARAMS, **PREDICTION_PARAMS,
                                **ADAPTER_PARAMS, **END_PARAMS, **INTERPASS_PARAMS})
-        base = read_node_params(
-            args.params or config_path('waam_controller:geometry_controller.yaml'))
-        pred = read_node_params(args.prediction_params
-                                or config_path('waam_model:rnn_prediction.yaml'))
-        base.update({k: pred[k] for k in PREDICTION_PARAMS if k in pred})
-        adapter = read_node_params(config_path('waam_model:model_adapter.yaml'))
-        base.update({k: adapter[k.split('.', 1)[1]] for k in ADAPTER_PARAMS
-                     if k.split('.', 1)[1] in adapter})
-        configs = []
-        for point in points:
-            merged = dict(base)
-            merged.update(point)
-            configs.append((point, ControllerConfig.from_node_params(merged).validate(),
-                            FeedbackConfig.from_node_params(merged).validate(),
-                            dict(prediction_options(merged), **end_options(merged),
-                                 finetune_options=adapter_options(merged))))
+        base = installed_params(args.params, args.prediction_params)
+        configs = [(point,) + build_options(dict(base, **point)) for point in points]
         load_plant(args.plant, args.preset)  # refuse a bad plant before any build
     except (ValueError, OSError, KeyError, TypeError) as err:
         print('waam offline: %s' % err, file=sys.stderr)

@@ -236,6 +236,12 @@ def _add_common(p: argparse.ArgumentParser, epochs_help: str) -> None:
                         'the one-step d y / d u the controller acts on at every training '
                         'sample; 0: the MSE alone, as the paper trains; simple RNN and GRU '
                         '(default: %(default)s)')
+    p.add_argument('--closed-loop-check', type=int, default=0, metavar='LAYERS',
+                   help='after training, build a wall of LAYERS layers in process with the '
+                        'model (RNN-adaptive, installed settings, default plant) beside the '
+                        'baseline and, for a context model, beside a paper-input model '
+                        'trained on the same split; a model that controls worse is marked '
+                        'not fit for control (0: off; default: %(default)s)')
     p.add_argument('--patience', type=int, default=1000, metavar='EPOCHS',
                    help='stop once the validation error has not improved for this many '
                         'epochs (0: run every epoch; default: %(default)s)')
@@ -407,6 +413,19 @@ def _mean_error(seqs: list, norm: dict) -> float:
     return float(np.mean(np.abs(dh - norm['y_mean'][0]))) if dh.size else math.nan
 
 
+def _loop_line(loop: dict) -> str:
+    """One line of the closed-loop check's figures and verdict (mm)."""
+    def sd(r):
+        return f'{1e3 * r["height_sd"]:.3f} / {1e3 * r["width_sd"]:.3f}'
+    text = (f'closed loop, {loop["layers"]} layers, RNN-adaptive height / width SD [mm]: '
+            f'this model {sd(loop["model"])}')
+    if 'paper_inputs' in loop:
+        text += f', the paper-input model {sd(loop["paper_inputs"])}'
+    text += f', baseline {sd(loop["baseline"])}: '
+    return text + ('passed' if loop['passed'] else
+                   f'controls worse than the {loop["against"].replace("_", "-")} model')
+
+
 # -------------------------------------------------------------------------- train
 def _train_job(args: argparse.Namespace) -> int:
     """``waam train``: one model plus the log-log baseline; see the module docstring."""
@@ -427,6 +446,13 @@ def _train_job(args: argparse.Namespace) -> int:
     ll = _fit_loglog(tr)
     model = make_model(args.structure, args.size, norm, seed=args.seed, inputs=inputs)
     prior = _prior_weight(args, model)
+    if not 0 <= args.closed_loop_check <= 1000:
+        raise ValueError(f'--closed-loop-check {args.closed_loop_check} is outside [0, 1000]')
+    if args.closed_loop_check:
+        from .control_check import checkable
+        why = checkable(model)
+        if why:
+            raise ValueError(why)
     res = train(model, tr, va, epochs=args.epochs, lr=args.lr, seed=args.seed,
                 teacher_forcing=_teacher_forcing(args, model),
                 progress=not args.no_progress, device=args.device, patience=args.patience,
@@ -436,6 +462,13 @@ def _train_job(args: argparse.Namespace) -> int:
     met_test = evaluate(model, te) if te else None
     from waam_model.core.analysis import FIT_FOR_CONTROL_SHARE, sensitivity_signs
     control = sensitivity_signs(model, va if va else tr)
+    if args.closed_loop_check:
+        from .control_check import closed_loop_check
+        loop = closed_loop_check(model, tr, va, args.closed_loop_check, dict(
+            epochs=args.epochs, lr=args.lr, seed=args.seed, progress=not args.no_progress,
+            device=args.device, patience=args.patience, sensitivity_prior=prior), ll)
+        control['closed_loop'] = loop
+        control['fit_for_control'] = control['fit_for_control'] and loop['passed']
     fp = ds.fingerprint()
     name = f'{args.structure}{args.size}'
     metrics = {k: met[k] for k in METRIC_KEYS}
@@ -471,11 +504,16 @@ def _train_job(args: argparse.Namespace) -> int:
         rows += [_error_row(f'{name} test', met_test), _error_row('log-log test', ll_test)]
     print(format_table(ERROR_HEADERS, rows))
     shares = ', '.join(f'{k} {100 * v:.0f} %' for k, v in control.items() if '/' in k)
+    signs_ok = all(v >= FIT_FOR_CONTROL_SHARE for k, v in control.items() if '/' in k)
+    why = ([] if signs_ok else [f'signs below {100 * FIT_FOR_CONTROL_SHARE:.0f} %']) + (
+        ['the closed loop'] if not control.get('closed_loop', {}).get('passed', True) else [])
     print(f'sensitivity signs as the process\'s (more wire: higher, wider; faster: lower, '
-          f'narrower) on the {"validation" if va else "training"} samples: {shares}; '
-          + ('fit for control' if control['fit_for_control'] else
-             f'NOT fit for control (below {100 * FIT_FOR_CONTROL_SHARE:.0f} %), marked so in '
-             f'the metadata'))
+          f'narrower) on the {"validation" if va else "training"} samples: {shares}')
+    if 'closed_loop' in control:
+        print(_loop_line(control['closed_loop']))
+    print('fit for control' if control['fit_for_control'] else
+          f'NOT fit for control ({" and ".join(why) or "no sensitivity to judge"}), marked so '
+          f'in the metadata')
     print(f'wrote {pt}, {pt.with_suffix(".json")}'
           + (f', {ll_path}' if ll_path else '') + f', {args.out / "dataset.npz"}')
     if args.json:
