@@ -422,8 +422,9 @@ def _loop_line(loop: dict) -> str:
     if 'paper_inputs' in loop:
         text += f', the paper-input model {sd(loop["paper_inputs"])}'
     text += f', baseline {sd(loop["baseline"])}: '
+    against = {'paper_inputs': 'the paper-input model', 'baseline': 'the baseline'}
     return text + ('passed' if loop['passed'] else
-                   f'controls worse than the {loop["against"].replace("_", "-")} model')
+                   f'controls worse than {against[loop["against"]]}')
 
 
 # -------------------------------------------------------------------------- train
