@@ -59,8 +59,6 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
-from waam_common.plan_rules import crater_fill_problem, MAX_CRATER_FILL_S
-
 __all__ = ['END_MODES', 'END_PARAMS', 'EndProgramConfig', 'LayerEnds', 'EndLearner',
            'start_multiplier', 'apply_start_program', 'crater_fill_feed',
            'check_start_program', 'plan_start_program']
@@ -68,7 +66,7 @@ __all__ = ['END_MODES', 'END_PARAMS', 'EndProgramConfig', 'LayerEnds', 'EndLearn
 #: bounds of a start program carried by a layer plan (the config's own are inside them)
 START_FACTOR_LIMITS = (0.25, 4.0)
 MAX_START_LENGTH = 0.05
-MAX_CRATER_FILL_TIME = MAX_CRATER_FILL_S     # s, the longest arc-on time at rest a plan may ask for
+MAX_CRATER_FILL_TIME = 10.0     # s, the longest arc-on time at rest a plan may ask for
 
 END_MODES = ('off', 'fixed', 'learned')
 
@@ -322,9 +320,17 @@ def fill_feed(ratio: float, last_wire_feed: float, wire_feed_min: float) -> floa
 
 
 def check_crater_fill(crater_fill_time, crater_fill_feed_ratio) -> Optional[str]:
-    """Why a layer plan's crater fill cannot be used (a sentence), or None: the rule the
-    cell applies too (`waam_common.plan_rules.crater_fill_problem`)."""
-    return crater_fill_problem(crater_fill_time, crater_fill_feed_ratio) or None
+    """Why a layer plan's crater fill cannot be used (a sentence), or None: t_cf finite in
+    [0, MAX_CRATER_FILL_TIME] s (0: none) and, with t_cf > 0, the feed ratio in [0, 1]."""
+    try:
+        t, r = float(crater_fill_time), float(crater_fill_feed_ratio)
+    except (TypeError, ValueError) as err:
+        return 'unreadable crater fill (%s)' % err
+    if not (math.isfinite(t) and 0.0 <= t <= MAX_CRATER_FILL_TIME):
+        return 'crater_fill_time %r s is outside [0, %g] s' % (t, MAX_CRATER_FILL_TIME)
+    if t > 0.0 and not (math.isfinite(r) and 0.0 <= r <= 1.0):
+        return 'crater_fill_feed_ratio %r is outside [0, 1]' % (r,)
+    return None
 
 
 @dataclass

@@ -13,11 +13,9 @@ from dataclasses import dataclass
 import math
 from typing import Optional, Sequence, Tuple
 
-from waam_common.plan_rules import INTERPASS_STEP_S, MAX_INTERPASS_TEMPERATURE
-
-STEP_S = INTERPASS_STEP_S   # s, the wait's step: one reading a second from start_time on
+STEP_S = 1.0        # s, the wait's step: one reading a second from start_time on
 STALE_S = 2.5       # s, a reading older than this (clock time) does not start a layer
-MAX_TEMPERATURE = MAX_INTERPASS_TEMPERATURE    # degC, the largest T_ip
+MAX_TEMPERATURE = 1500.0    # degC, the largest T_ip (below the melt of the alloys)
 
 
 @dataclass(frozen=True)

@@ -27,13 +27,13 @@ from typing import Callable
 
 import numpy as np
 
-from waam_common.plan_rules import INTERPASS_STEP_S
 from waam_sim_hw.core.plant import ThinWallPlant
 from waam_sim_hw.core.robot import SimRobot
 
 SUBSTEPS_PER_PERIOD = 5
 SAMPLE_LAG = 0.001        # m, the bead is sampled this far behind the torch (laid, final)
 MAX_LAYER_TIME = 3600.0   # s, a layer that has not reached its end by then is an error
+INTERPASS_STEP_S = 1.0    # s, how often an interpass wait reads the temperature proxy
 
 InputFn = Callable[[int, int, float], tuple[float, float]]
 EndFn = Callable[[int], tuple[float, float]]

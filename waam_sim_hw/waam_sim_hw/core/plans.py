@@ -19,16 +19,15 @@ SI units. Nothing here imports ROS.
 """
 import math
 
-from waam_common.plan_rules import (crater_fill_problem, MAX_CRATER_FILL_S,
-                                    MAX_INTERPASS_TEMPERATURE)
-
 __all__ = ['MAX_INTERPASS_WAIT_S', 'MAX_INTERPASS_TEMPERATURE', 'MAX_PATH_M',
            'MAX_CRATER_FILL_S', 'MAX_START_TIME_S', 'crater_fill_problem',
            'interpass_problem', 'plan_problem']
 
 MAX_START_TIME_S = 1.0e9   # s, latest layer start a plan may name (about 31 years)
 MAX_PATH_M = 10.0          # m, longest layer path a plan may give
+MAX_INTERPASS_TEMPERATURE = 1500.0    # degC, largest interpass temperature a plan may name
 MAX_INTERPASS_WAIT_S = 86400.0        # s, longest interpass wait (start_deadline - start_time)
+MAX_CRATER_FILL_S = 10.0   # s, longest crater fill a plan may name (the arc-on time at rest)
 
 
 def plan_problem(active: bool, start_time: float, path_length: float, direction: int) -> str:
@@ -59,3 +58,11 @@ def interpass_problem(interpass_temperature: float, start_time: float,
     return ''
 
 
+def crater_fill_problem(crater_fill_time: float, crater_fill_feed_ratio: float) -> str:
+    """Why the cell cannot take a plan's crater fill (a sentence), or ''. 0 s: none."""
+    t, r = crater_fill_time, crater_fill_feed_ratio
+    if not (math.isfinite(t) and 0.0 <= t <= MAX_CRATER_FILL_S):
+        return 'crater_fill_time %r s is outside [0, %g] s' % (t, MAX_CRATER_FILL_S)
+    if t > 0.0 and not (math.isfinite(r) and 0.0 <= r <= 1.0):
+        return 'crater_fill_feed_ratio %r is outside [0, 1]' % (r,)
+    return ''

@@ -1,0 +1,31 @@
+"""The rules of a layer plan that both sides of the graph apply, each in its own ROS-free
+core (the cell is replaceable, so the simulator does not import the controller): the
+controller side (`waam_controller.core.ends`, `.interpass`) and the cell side
+(`waam_sim_hw.core.plans`, `.build`) must read a plan the same way."""
+import math
+
+import pytest
+
+from waam_controller.core import ends, interpass
+from waam_sim_hw.core import build, plans
+
+FILLS = [(0.0, float('nan')), (0.0, 0.5), (1.5, 0.8), (10.0, 1.0), (10.0001, 0.5),
+         (-0.1, 0.5), (1.0, -0.01), (1.0, 1.01), (1.0, float('nan')), (float('nan'), 0.5),
+         (float('inf'), 0.5), (3.0, float('inf')), (1e-12, 0.0)]
+
+
+@pytest.mark.parametrize('t_cf, ratio', FILLS)
+def test_the_cell_and_the_controller_take_the_same_crater_fills(t_cf, ratio):
+    cell = plans.crater_fill_problem(t_cf, ratio)
+    controller = ends.check_crater_fill(t_cf, ratio)
+    assert bool(cell) == bool(controller), (cell, controller)
+    if cell:
+        assert cell == controller
+
+
+def test_the_limits_and_the_interpass_step_are_the_same_numbers():
+    assert plans.MAX_CRATER_FILL_S == ends.MAX_CRATER_FILL_TIME
+    assert plans.MAX_INTERPASS_TEMPERATURE == interpass.MAX_TEMPERATURE
+    assert build.INTERPASS_STEP_S == interpass.STEP_S
+    assert all(math.isfinite(v) and v > 0 for v in (plans.MAX_CRATER_FILL_S,
+                                                    build.INTERPASS_STEP_S))
