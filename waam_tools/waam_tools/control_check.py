@@ -10,7 +10,6 @@ model that does not pass is written but marked not fit for control
 (`control_check.fit_for_control` in its metadata), as one whose sensitivity signs fail.
 Only a model of both outputs on both inputs (data of a simulated cell) can be checked so.
 """
-import math
 from typing import Optional
 
 from waam_model.core import compute_normalisation, make_model, train
@@ -32,8 +31,9 @@ def checkable(model) -> Optional[str]:
 
 def closed_loop_check(model, train_seqs, val_seqs, layers: int, train_options: dict,
                       loglog=None) -> dict:
-    """The check's figures (SDs in m) and its verdict ``passed``; `train_options` are
-    `core.training.train`'s keyword arguments for the paper-input model."""
+    """The check's figures (SDs in m) and its verdict ``passed`` (False for a NaN SD: its
+    comparisons fail); `train_options` are `core.training.train`'s keyword arguments for
+    the paper-input model."""
     from waam_sim_hw.core.protocol import load_plant
     from waam_tools.core.closed_loop import simulate_build
     from waam_tools.offline import build_options, installed_params
@@ -64,6 +64,4 @@ def closed_loop_check(model, train_seqs, val_seqs, layers: int, train_options: d
         out['passed'] = bool(mine['height_sd'] + mine['width_sd']
                              < base['height_sd'] + base['width_sd'])
         out['against'] = 'baseline'
-    out['passed'] = out['passed'] and all(
-        math.isfinite(v) for r in (mine,) for v in r.values())
     return out

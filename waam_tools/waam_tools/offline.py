@@ -216,7 +216,7 @@ def out_dir_problem(path, option: str = '--out') -> str:
 
 
 #: The entries of `sensitivity_agreement` that the tables show.
-SENSITIVITY_KEYS = ('dh/v_T', 'dh/v_W', 'w/v_T', 'w/v_W')
+SENSITIVITY_KEYS = ('dh/v_T', 'dh/v_W', 'w/v_T', 'w/v_W')   # analysis.SENSITIVITY_ENTRIES' keys
 
 
 def sensitivity_table(rows, first: str = 'parameters') -> str:

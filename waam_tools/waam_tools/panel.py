@@ -27,7 +27,7 @@ def _build(task):
     from waam_model.core.io import load_model
     from waam_model.core.loglog import LogLogModel
     from waam_sim_hw.core.panel import draw_plant
-    from waam_tools.core.closed_loop import simulate_build
+    from waam_tools.core.closed_loop import sensitivity_agreement, simulate_build
     (seed, strategy, point, cfg, fb, popts, model_path, loglog_path, layers, noise, dwell,
      every) = task
     every = every if strategy.startswith('rnn') else 0
@@ -38,7 +38,6 @@ def _build(task):
     res = simulate_build(strategy, cfg, model=model, loglog=loglog, n_layers=layers,
                          seed=noise, dwell=dwell, plant=drawn.plant, feedback=fb,
                          sensitivity_every=every, **popts)
-    from waam_tools.core.closed_loop import sensitivity_agreement
     sens = (sensitivity_agreement(res.sensitivity, model.identified[:2], model.outputs_active)
             if every else None)
     judged = [x['next_layer_improved'] for x in res.finetune if 'next_layer_improved' in x]
@@ -147,7 +146,7 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
                     continue
                 tasks.append((seed, strategy, point, cfg, fb, popts, model_path, loglog_path,
                               args.layers, args.seed, args.dwell,
-                              getattr(args, 'sensitivity_every', 0)))
+                              args.sensitivity_every))
     t0 = time.perf_counter()
     results = []
     pool = ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 else None

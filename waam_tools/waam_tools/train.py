@@ -67,7 +67,6 @@ from waam_model.core import (compute_normalisation, Dataset, evaluate, fit_seque
                    make_model, ModelFileError, save_dataset, save_model, select, split_keys,
                    STRUCTURES, time_per_step, train)
 from waam_model.core.apply import CONTROL_PERIOD, prepare_sequences
-from waam_model.core.training import PRIOR_STRUCTURES
 from waam_model.core.basis import BASES
 from waam_model.core.dataset import check_physical
 from waam_model.core.context import available, check_inputs, CONTEXT_NAMES, PAPER_INPUTS
@@ -259,17 +258,6 @@ def _teacher_forcing(args: argparse.Namespace, model) -> bool:
     return model.structure == 'narx' and args.narx_training == 'series-parallel'
 
 
-def _prior_weight(args: argparse.Namespace, model) -> float:
-    """The sensitivity prior's weight for ``model`` (ValueError where its structure cannot
-    take one)."""
-    weight = float(getattr(args, 'sensitivity_prior', 0.0) or 0.0)
-    if weight > 0.0 and model.structure not in PRIOR_STRUCTURES:
-        raise ValueError(f'--sensitivity-prior trains the structures '
-                         f'{", ".join(PRIOR_STRUCTURES)}, not {model.structure}: give '
-                         f'--sensitivity-prior 0 for it')
-    return weight
-
-
 def _training_mode(args: argparse.Namespace, model) -> str:
     """'bptt' (recurrent, or an NN-NARX in simulation), or 'series-parallel'."""
     return 'series-parallel' if _teacher_forcing(args, model) else 'bptt'
@@ -446,7 +434,7 @@ def _train_job(args: argparse.Namespace) -> int:
               '`waam offline --model` before using the model for control (docs/RESULTS.md)')
     ll = _fit_loglog(tr)
     model = make_model(args.structure, args.size, norm, seed=args.seed, inputs=inputs)
-    prior = _prior_weight(args, model)
+    prior = args.sensitivity_prior   # core.training.train refuses a structure it cannot train
     if not 0 <= args.closed_loop_check <= 1000:
         raise ValueError(f'--closed-loop-check {args.closed_loop_check} is outside [0, 1000]')
     if args.closed_loop_check:

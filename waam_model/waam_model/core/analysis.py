@@ -87,6 +87,9 @@ def settling_step(y: np.ndarray, rel_tol: float = 0.02) -> int:
 #: length; paper Sec. II.A, and every bead-geometry study since).
 PRIOR_SIGNS = np.array([[-1.0, 1.0], [-1.0, 1.0]])
 SENSITIVITY_NAMES = (('dh', 'v_T'), ('dh', 'v_W'), ('w', 'v_T'), ('w', 'v_W'))
+#: Each entry of J as (key 'dh/v_T', ..., output row, input column).
+SENSITIVITY_ENTRIES = tuple((f'{y}/{u}', i, j) for (y, u), (i, j) in
+                            zip(SENSITIVITY_NAMES, ((0, 0), (0, 1), (1, 0), (1, 1))))
 #: Share of samples whose sign must agree with the prior, per entry, for a model to be
 #: called fit for control.
 FIT_FOR_CONTROL_SHARE = 0.95
@@ -119,11 +122,11 @@ def sensitivity_signs(model: ProcessModel, seqs) -> dict:
     out = {'samples': int(jac.shape[0])}
     ok = []
     ident = list(model.identified)[:2]
-    for (y, u), (i, j) in zip(SENSITIVITY_NAMES, ((0, 0), (0, 1), (1, 0), (1, 1))):
+    for key, i, j in SENSITIVITY_ENTRIES:
         if not model.outputs_active[i] or not ident[j]:
             continue
         share = float(np.mean(jac[:, i, j] * PRIOR_SIGNS[i, j] > 0.0))
-        out[f'{y}/{u}'] = share
+        out[key] = share
         ok.append(share >= FIT_FOR_CONTROL_SHARE)
     out['fit_for_control'] = bool(ok) and all(ok)
     return out

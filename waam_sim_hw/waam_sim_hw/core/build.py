@@ -20,6 +20,7 @@ u* = (7.5 mm/s, 63.5 mm/s) and prints the per-layer height/width SD and the real
 factor.
 """
 import argparse
+import copy
 from dataclasses import dataclass
 import math
 import time
@@ -150,7 +151,6 @@ def plant_sensitivity(plant, robot: SimRobot, u, control_period: float = 0.1,
             and settle >= 0.0):
         raise ValueError('window must be >= one period and settle >= 0, got %r, %r'
                          % (window, settle))
-    import copy
     dt = control_period / SUBSTEPS_PER_PERIOD
     s0 = robot.s
     n_window = max(int(round(window / control_period)), 1)

@@ -409,17 +409,17 @@ def sensitivity_agreement(records: List[dict], identified=(True, True),
     does not predict or an input it did not identify is left out), with 'periods', and the
     share in which the plant's own agrees with the process's prior signs
     (`waam_model.core.analysis.PRIOR_SIGNS`) as 'plant_prior/dh/v_T', ... ."""
-    from waam_model.core.analysis import PRIOR_SIGNS, SENSITIVITY_NAMES
+    from waam_model.core.analysis import PRIOR_SIGNS, SENSITIVITY_ENTRIES
     out: Dict[str, float] = {'periods': len(records)}
     if not records:
         return out
     jm = np.stack([r['model'] for r in records])
     jp = np.stack([r['plant'] for r in records])
-    for (y, u), (i, j) in zip(SENSITIVITY_NAMES, ((0, 0), (0, 1), (1, 0), (1, 1))):
+    for key, i, j in SENSITIVITY_ENTRIES:
         if not (outputs[i] and identified[j]):
             continue
-        out[f'{y}/{u}'] = float(np.mean(jm[:, i, j] * jp[:, i, j] > 0.0))
-        out[f'plant_prior/{y}/{u}'] = float(np.mean(jp[:, i, j] * PRIOR_SIGNS[i, j] > 0.0))
+        out[key] = float(np.mean(jm[:, i, j] * jp[:, i, j] > 0.0))
+        out['plant_prior/' + key] = float(np.mean(jp[:, i, j] * PRIOR_SIGNS[i, j] > 0.0))
     return out
 
 
