@@ -76,7 +76,7 @@ def test_rosenthal_plant_heat_builds_up_the_crater_lays_less_and_it_is_seeded():
     s = plant.x
     mid = (s > 0.02) & (s < 0.09)
     widths = [float(np.mean(w[mid])) for w in plant.layer_width_maps()]
-    assert all(b > a for a, b in zip(widths, widths[1:]))    # heat accumulates: wider
+    assert np.mean(widths[-2:]) > 1.02 * widths[0]            # heat accumulates: wider
     assert plant.T_ip > 100.0
     dh0 = plant.layer_height_maps()[0]                        # layer 0 ends at s = L
     assert np.mean(dh0[s > 0.108]) < 0.85 * np.mean(dh0[mid])
@@ -109,3 +109,30 @@ def test_beyond_the_wall_ends_every_family_shows_no_wall(seed):
     for s in (-0.002, -1e-6, plant.length + 1e-6, plant.length + 0.018):
         assert plant.surface(s) == (0.0, 0.0, 0.0), (draw_plant(seed).family, s)
     assert plant.surface(0.0)[0] > 0.0 and plant.surface(0.005)[1] > 0.0
+
+
+def test_a_plant_that_answers_the_inputs_against_the_process_is_turned_away():
+    # a width that follows the pool's temperature rise steeply grows faster than the
+    # cross-section: the layer falls with more wire
+    bad = RosenthalWallPlant(RosenthalParams().replace(width_temperature_exponent=1.0))
+    why = viable(bad)
+    assert 'against the process' in why and 'd dh / d v_W <= 0' in why, why
+    assert viable(RosenthalWallPlant()) == ''
+
+
+def test_the_cap_top_rises_by_the_area_over_the_width_on_a_layer_as_wide():
+    from waam_sim_hw.core.rosenthal_plant import cap_top_rise
+    area, c = 9.2e-6, 0.25
+    assert cap_top_rise(area, 0.005, 0.005, c) == pytest.approx(area / 0.005, rel=1e-12)
+    # the section between the two profiles, integrated numerically, is the area
+    for w, wb in ((0.006, 0.005), (0.0045, 0.0055)):
+        dh = float(cap_top_rise(area, w, wb, c))
+        y = np.linspace(-max(w, wb) / 2, max(w, wb) / 2, 200001)
+        old = np.where(np.abs(y) <= wb / 2, c * wb * (1 - (2 * y / wb) ** 2), 0.0)
+        new = np.where(np.abs(y) <= w / 2, dh - c * (w - wb) + c * w * (1 - (2 * y / w) ** 2),
+                       0.0)
+        section = np.where(np.abs(y) <= w / 2, new - old, 0.0)
+        assert np.trapezoid(section, y) == pytest.approx(area, rel=1e-4)
+    # a wider bead rises less, a narrower one more
+    assert cap_top_rise(area, 0.006, 0.005, c) < area / 0.006
+    assert cap_top_rise(area, 0.0045, 0.0055, c) > area / 0.0045

@@ -17,8 +17,12 @@ keep a volume ledger (`layer_volumes()`).
 `draw_plant(seed)` picks the family from the seed (seed mod 3) and draws every parameter
 below uniformly in its range, from a generator seeded by the seed; a drawn plant must pass
 `protocol.check_plant` and lay a sensible wall at the nominal input u* = (7.5, 63.5) mm/s
-(mid-wall dh in [1.0, 2.6] mm and w in [3.8, 7.5] mm over three layers), otherwise the
-next draw of the same seed's generator is taken. The ranges and where they come from:
+(mid-wall dh in [1.0, 2.6] mm and w in [3.8, 7.5] mm over three layers) that answers the
+inputs as a WAAM bead does there (`build.plant_sensitivity` at mid-wall of the third layer,
+`PROCESS_SIGNS`: faster travel lays a lower and narrower bead, more wire a higher and wider
+one, as on the real ER4043 walls, whose dh falls with v_T, and in the bead-geometry studies
+cited below), otherwise the next draw of the same seed's generator is taken. The ranges
+and where they come from:
 
 - arc efficiency 0.65-0.90: GMAW and CMT calorimetry (DuPont and Marder, Welding Journal
   74 (1995) 406s; Pépe et al., J. Phys. D 44 (2011) 035201: CMT 0.8-0.9);
@@ -33,7 +37,11 @@ next draw of the same seed's generator is taken. The ranges and where they come 
   (+-10 %: wire batch, shielding gas, contact-tip distance), width exponents on area and
   pool temperature, cap height 0.15-0.35 of the width: WAAM thin-wall bead studies (Xiong
   et al., Robot. CIM 30 (2014) 154: parabola and arc bead models; Wu et al., Prog. Mater.
-  Sci. 2018 review; Lu and Wen, the paper this stack follows);
+  Sci. 2018 review; Lu and Wen, the paper this stack follows); the Rosenthal width's
+  exponent on the pool's temperature rise 0.1-0.3, because that rise (read at the pool
+  rear) grows about as P(v_W) and falls steeply with v_T: with 0.5-1.0 the width grew
+  faster than the cross-section, and the layer fell with more wire and rose with faster
+  travel, against the studies above and the real walls;
 - the wire melted at arc on 1.5-5 mm3, hot-start gain 0.05-0.30, crater 3-7 mm long taking
   20-70 % at the arc-off point: arc start and crater-fill programs of CMT power sources;
 - interpass cooling time 40-90 s doubling over 30-80 mm of wall height, heat retention of
@@ -125,7 +133,7 @@ RANGES: Dict[str, Dict[str, Tuple[float, float]]] = {
         'deposition_efficiency': (0.95, 0.99),
         'ref_width_m': (0.0047, 0.0057),
         'width_area_exponent': (0.25, 0.45),
-        'width_temperature_exponent': (0.5, 1.0),
+        'width_temperature_exponent': (0.1, 0.3),
         'cap_ratio': (0.15, 0.35),
         'start_volume_m3': (1.5e-9, 5e-9),
         'crater_length_m': (0.003, 0.007),
@@ -165,12 +173,28 @@ def _make(family: str, values: Dict[str, float]):
     raise ValueError('unknown plant family %r; allowed: %s' % (family, ', '.join(FAMILIES)))
 
 
+#: m/s, the nominal input u* = (v_T*, v_W*) a panel plant is drawn for
+U_STAR = (0.0075, 0.0635)
+#: the process's signs of d [dh, w] / d [v_T, v_W] (rows dh, w; columns v_T, v_W): faster
+#: travel lays a lower, narrower bead, more wire a higher, wider one
+PROCESS_SIGNS = np.array([[-1, 1], [-1, 1]])
+_ENTRY_NAMES = (('dh', 'v_T'), ('dh', 'v_W'), ('w', 'v_T'), ('w', 'v_W'))
+
+
 def viable(plant) -> str:
-    """Why a plant is no thin wall at u*, or '' (three layers at the nominal input)."""
-    from waam_sim_hw.core.build import run_open_loop_build
+    """Why a plant is no thin wall at u*, or '' (three layers at the nominal input; the
+    sensitivity is measured at mid-wall of the third, `build.plant_sensitivity`)."""
+    from waam_sim_hw.core.build import plant_sensitivity, run_open_loop_build
     from waam_sim_hw.core.robot import RobotParams, SimRobot
-    run_open_loop_build(plant, SimRobot(RobotParams(length=plant.length)), n_layers=3,
-                        dwell=45.0, seed=0)
+    robot = SimRobot(RobotParams(length=plant.length))
+    measured = []
+
+    def probe(layer, k, s):
+        if layer == 2 and not measured and s >= 0.5 * plant.length:
+            measured.append(plant_sensitivity(plant, robot, U_STAR))
+        return U_STAR
+
+    run_open_loop_build(plant, robot, n_layers=3, dwell=45.0, seed=0, input_fn=probe)
     s = plant.height_map()[0]
     mid = (s > 0.2 * plant.length) & (s < 0.8 * plant.length)
     dh = float(np.mean([np.mean(h[mid]) for h in plant.layer_height_maps()]))
@@ -179,6 +203,13 @@ def viable(plant) -> str:
         return 'mid-wall dh %.2f mm at u* outside [1.0, 2.6]' % (1e3 * dh)
     if not (np.isfinite(w) and 3.8e-3 <= w <= 7.5e-3):
         return 'mid-wall w %.2f mm at u* outside [3.8, 7.5]' % (1e3 * w)
+    if not measured:
+        return 'no mid-wall sensitivity measured on the third layer'
+    wrong = ['d %s / d %s %s 0' % (o, i, '<=' if sign > 0 else '>=')
+             for (o, i), j, sign in zip(_ENTRY_NAMES, measured[0].ravel(), PROCESS_SIGNS.ravel())
+             if np.sign(j) != sign]
+    if wrong:
+        return 'at u* the bead answers against the process: %s' % ', '.join(wrong)
     return ''
 
 

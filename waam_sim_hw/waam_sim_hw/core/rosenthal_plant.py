@@ -15,9 +15,10 @@ integration: `RosenthalWallPlant` (`--plant waam_sim_hw.core.rosenthal_plant:Ros
   longer conduction path to the base), during the layer and the dwell.
 - **Bead:** the melted wire gives A = eta_d pi r_w^2 v_W / v_T; the width grows with A and
   with the pool's temperature rise, w = w_ref (A / A_ref)^a ((T_pool - T_amb) /
-  (T_ref - T_amb))^b; the section is a parabolic cap of height `cap_ratio` w on the wall
-  (A = w dh + 2/3 cap_ratio (w^2 - w_prev^2)), so a bead wider than the layer under it
-  rises less.
+  (T_ref - T_amb))^b; the section is a parabolic cap of height `cap_ratio` w on the layer
+  below, itself such a cap (`cap_top_rise`: for a wider bead A = w e + 2/3 cap_ratio (w^2
+  - w_prev^2) with the top e + cap_ratio (w - w_prev) above the old one), so a bead wider
+  than the layer under it rises less, and the scanner reads the top.
 - **Arc start and crater:** the wire melted at ignition is laid over the first
   `start_length_m`; at arc off the pool runs off and the crater takes `crater_loss` of the
   bead at the arc-off point, falling linearly over `crater_length_m`.
@@ -78,7 +79,7 @@ class RosenthalParams:
     ref_width_m: float = 0.0052            # w at A_ref = 9.2 mm2 and T_ref
     ref_temperature_c: float = 2300.0      # pool temperature of the reference bead
     width_area_exponent: float = 0.35      # a
-    width_temperature_exponent: float = 0.8   # b
+    width_temperature_exponent: float = 0.2   # b
     cap_ratio: float = 0.25                # cap height / bead width
     start_volume_m3: float = 3e-9          # wire melted at ignition
     start_length_m: float = 0.003
@@ -111,6 +112,23 @@ def rosenthal_rise(q_w: float, v: float, xi: float, r: float, p: RosenthalParams
     # exp(-v xi / 2a) K0(u) = exp(-sign(xi) u) K0(u) = k0e(u) exp(-(1 + sign) u)
     scale = math.exp(-(u + math.copysign(u, xi))) * float(k0e(u))
     return q_w / (2.0 * math.pi * p.conductivity_w_mk * p.thickness_m) * scale
+
+
+def cap_top_rise(area, w, w_below, cap_ratio):
+    """Rise [m] of the top of a bead of section `area` [m^2] and width `w` [m], a parabolic
+    cap of height cap_ratio w, laid on a layer of width `w_below` whose top is the same cap
+    (its flanks vertical): the section between the two profiles is `area`.
+
+    A wider bead (w >= w_below) covers the old cap and the flanks' tops: area = w e + 2/3
+    c (w^2 - w_below^2), its top e + c (w - w_below) above the old one; a narrower bead sits
+    inside the old cap: area = w dh - c w^2 / 3 (1 - w / w_below). Both give area / w at
+    w = w_below, and join with one slope there."""
+    area, w, wb = np.asarray(area, float), np.asarray(w, float), np.asarray(w_below, float)
+    c = cap_ratio
+    with np.errstate(divide='ignore', invalid='ignore'):
+        wider = area / w + c * (w - wb) - 2.0 / 3.0 * c * (w ** 2 - wb ** 2) / w
+        narrower = area / w + c * w / 3.0 * (1.0 - w / wb)
+    return np.where(w >= wb, wider, narrower)
 
 
 class RosenthalWallPlant(WallMaps):
@@ -231,8 +249,7 @@ class RosenthalWallPlant(WallMaps):
         w = min(max(w * (1.0 + self._noise[0]), MIN_WIDTH), MAX_WIDTH)
         i = min(int(round(s / DX)), self.x.size - 1)
         w_below = self._prev_w[i] if np.isfinite(self._prev_w[i]) else w
-        dh = (area - 2.0 / 3.0 * p.cap_ratio * (w ** 2 - w_below ** 2)) / w
-        dh = min(max(dh, 0.0), 0.006)
+        dh = min(max(float(cap_top_rise(area, w, w_below, p.cap_ratio)), 0.0), 0.006)
         self._lay(s, i, dh, w, area, melted, start, overflow)
 
     def _crater_keep(self, x: np.ndarray) -> np.ndarray:
@@ -245,12 +262,12 @@ class RosenthalWallPlant(WallMaps):
     def _mound_dh(self, idx, area, w, area0, w0, dh0) -> np.ndarray:
         """dh of the parabolic cap on the layer below, moved from the bead's as laid, not
         below the bead's."""
-        cap = 2.0 / 3.0 * self.p.cap_ratio
+        c = self.p.cap_ratio
         below = self._prev_w[idx]
         known = np.isfinite(below)
-        new = (area - cap * (w ** 2 - np.where(known, below, w) ** 2)) / w
+        new = cap_top_rise(area, w, np.where(known, below, w), c)
         with np.errstate(divide='ignore', invalid='ignore'):
-            old = (area0 - cap * (w0 ** 2 - np.where(known, below, w0) ** 2)) / w0
+            old = cap_top_rise(area0, w0, np.where(known, below, w0), c)
         dh = np.where(area0 > 0.0, dh0 + new - old, new)
         # metal added does not lower the top (a wider cap on a wider layer below would)
         return np.clip(np.maximum(dh, np.nan_to_num(dh0)), 0.0, 0.006)
