@@ -5,6 +5,7 @@ import fcntl
 import itertools
 import os
 import tempfile
+import time
 
 import pytest
 
@@ -19,22 +20,28 @@ HELD = 4
 _HELD = collections.deque()
 
 
-def next_domain_id() -> int:
+def next_domain_id(wait_s: float = 30.0) -> int:
+    """The next domain no other run holds; while every one is held (another run's test of
+    this very rule holds them all for a moment), look again for up to `wait_s`."""
     os.makedirs(_LOCKS, exist_ok=True)
-    for _ in range(100):
-        domain = 1 + (_BASE + next(_COUNTER)) % 100
-        f = open(os.path.join(_LOCKS, '%d.lock' % domain), 'w')
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            f.close()       # another run is on it
-            continue
-        _HELD.append(f)
-        while len(_HELD) > HELD:
-            _HELD.popleft().close()
-        return domain
-    raise RuntimeError('no free ROS domain in 1..100 (%s): too many test runs side by side'
-                       % _LOCKS)
+    deadline = time.monotonic() + wait_s
+    while True:
+        for _ in range(100):
+            domain = 1 + (_BASE + next(_COUNTER)) % 100
+            f = open(os.path.join(_LOCKS, '%d.lock' % domain), 'w')
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.close()       # another run is on it
+                continue
+            _HELD.append(f)
+            while len(_HELD) > HELD:
+                _HELD.popleft().close()
+            return domain
+        if time.monotonic() >= deadline:
+            raise RuntimeError('no free ROS domain in 1..100 (%s): too many test runs side '
+                               'by side' % _LOCKS)
+        time.sleep(0.05)
 
 
 _BASELINE_BUILD = []

@@ -9,7 +9,7 @@ import conftest
 
 def test_a_domain_another_run_holds_is_skipped():
     os.makedirs(conftest._LOCKS, exist_ok=True)
-    free, others = None, []
+    free, others = None, {}
     try:
         for d in range(1, 101):         # "another run" holds every free domain but one
             f = open(os.path.join(conftest._LOCKS, '%d.lock' % d), 'w')
@@ -22,15 +22,18 @@ def test_a_domain_another_run_holds_is_skipped():
                 free = d
                 f.close()
             else:
-                others.append(f)
+                others[d] = f
         assert free is not None
-        assert conftest.next_domain_id() == free
+        # the one left free, unless a run beside this one took it first (then the next
+        # that frees up): never one this "other run" holds
+        got = conftest.next_domain_id()
+        assert got not in others and 1 <= got <= 100
     finally:
-        for f in others:
+        for f in others.values():
             f.close()
 
 
 def test_no_free_domain_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(fcntl, 'flock', lambda *a: (_ for _ in ()).throw(OSError('held')))
     with pytest.raises(RuntimeError, match='no free ROS domain'):
-        conftest.next_domain_id()
+        conftest.next_domain_id(wait_s=0.2)
