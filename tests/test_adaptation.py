@@ -32,6 +32,9 @@ def adaptive(tmp_path_factory):
     # offset per layer (RESULTS, the plant panel)
     from test_faults import params_dir
     params = params_dir(tmp, 'waam_model', 'model_adapter', regularisation=0.01)
+    # a long wait for each prediction: what is checked is which version predicts, not how
+    # fast the prediction node answers on a loaded machine (a late one falls back)
+    params_dir(tmp, 'waam_controller', 'geometry_controller', prediction_timeout=1.0)
     result, out, _ = run_build(tmp, 'rnn_adaptive', layers=2, dwell=5.0,
                                extra=['--model', str(path), '--params-dir', params])
     return result, out, str(path)
