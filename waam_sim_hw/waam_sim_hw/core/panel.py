@@ -39,8 +39,8 @@ and where they come from:
   et al., Robot. CIM 30 (2014) 154: parabola and arc bead models; Wu et al., Prog. Mater.
   Sci. 2018 review; Lu and Wen, the paper this stack follows); the Rosenthal width's
   exponent on the pool's temperature rise 0.1-0.3, because that rise (read at the pool
-  rear) grows about as P(v_W) and falls steeply with v_T: with 0.5-1.0 the width grew
-  faster than the cross-section, and the layer fell with more wire and rose with faster
+  rear) grows about as P(v_W) and falls steeply with v_T: above about 0.4 the width grows
+  faster than the cross-section, and the layer falls with more wire and rises with faster
   travel, against the studies above and the real walls;
 - the wire melted at arc on 1.5-5 mm3, hot-start gain 0.05-0.30, crater 3-7 mm long taking
   20-70 % at the arc-off point: arc start and crater-fill programs of CMT power sources;
