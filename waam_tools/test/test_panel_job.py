@@ -38,8 +38,26 @@ def test_offline_panel_writes_per_plant_figures_ratios_and_the_plot(tmp_path, ca
 
 
 @pytest.mark.parametrize('argv', [['--panel', 'x'], ['--panel', '3-1'],
-                                  ['--plot', 'p.png'], ['--panel', '0', '--jobs', '0']])
+                                  ['--plot', 'p.png'], ['--panel', '0', '--jobs', '0'],
+                                  ['--summary-from', '0'], ['--summary-from', '2']])
 def test_offline_panel_refuses_bad_arguments(argv, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(['offline', '--layers', '1', '--strategies', 'baseline'] + argv) == 2
     assert 'waam offline' in capsys.readouterr().err
+
+
+def test_summary_from_averages_the_later_layers_only(tmp_path):
+    """--summary-from K: the figures over layers K to the last; the build is the same."""
+    import numpy as np
+    from waam_sim_hw.core.panel import draw_plant
+    from waam_tools.core.closed_loop import simulate_build
+    out = tmp_path / 'panel.json'
+    assert main(['offline', '--panel', '1', '--layers', '3', '--strategies', 'baseline',
+                 '--summary-from', '2', '--json', str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc['summary_from'] == 2
+    got = doc['results'][0]['summary']
+    res = simulate_build('baseline', n_layers=3, plant=draw_plant(1).plant)
+    want = float(np.mean([st.height_sd for st in res.stats[1:]]))
+    assert got['layers'] == 2 and got['mean_height_sd'] == pytest.approx(want, rel=1e-9)
+    assert got['mean_height_sd'] != pytest.approx(res.summary['mean_height_sd'], rel=1e-6)

@@ -227,6 +227,14 @@ def sensitivity_table(rows, first: str = 'parameters') -> str:
             + format_table([first, 'strategy', 'periods'] + list(SENSITIVITY_KEYS), rows))
 
 
+def summary_from(result, first_layer: int) -> dict:
+    """The build's layer-averaged figures over layers `first_layer` (1-based) to the last."""
+    if first_layer <= 1:
+        return result.summary
+    from waam_controller.core.stats import build_summary
+    return build_summary(result.stats[first_layer - 1:])
+
+
 def check_args(args) -> str:
     """Why the arguments cannot work (checked before any build), or ''."""
     if not 1 <= args.layers <= 1000:
@@ -239,6 +247,8 @@ def check_args(args) -> str:
         return '--jobs %d is outside [1, 64]' % args.jobs
     if not 0 <= args.sensitivity_every <= 1000:
         return '--sensitivity-every %d is outside [0, 1000]' % args.sensitivity_every
+    if not 1 <= args.summary_from <= args.layers:
+        return '--summary-from %d is outside [1, --layers %d]' % (args.summary_from, args.layers)
     if args.plot and not args.panel:
         return '--plot draws a panel run (--panel SEEDS)'
     if args.plot:
@@ -341,7 +351,7 @@ def cmd_offline(args) -> int:
                     '-' if k not in sens else '%.0f %%' % (100 * sens[k])
                     for k in SENSITIVITY_KEYS])
             wall = time.perf_counter() - t0
-            m = res.summary
+            m = summary_from(res, args.summary_from)
             loop = (model_loop_response(strategy, cfg, model)
                     if strategy.startswith('rnn') else None)
             accepted = sum(1 for x in res.finetune if x['accepted'])
@@ -402,8 +412,9 @@ def cmd_offline(args) -> int:
         print(sensitivity_table(sens_rows))
     if args.json:
         with open(args.json, 'w') as f:
-            json.dump({'layers': args.layers, 'seed': args.seed, 'dwell': args.dwell,
-                       'results': results}, f, indent=1)
+            json.dump({'layers': args.layers, 'summary_from': args.summary_from,
+                       'seed': args.seed, 'dwell': args.dwell, 'results': results}, f,
+                      indent=1)
     return 0
 
 
@@ -447,5 +458,8 @@ def add_offline_parser(sub) -> argparse.ArgumentParser:
                         'sensitivity (on copies of the plant; the build is unchanged); '
                         'prints the shares per output and input (0: off; default: '
                         '%(default)s)')
+    p.add_argument('--summary-from', type=int, default=1, metavar='LAYER',
+                   help='the SDs, medians and ratios over layers LAYER to the last (1-based; '
+                        'default: %(default)s, every layer); the build is unchanged')
     p.set_defaults(func=cmd_offline)
     return p

@@ -28,8 +28,9 @@ def _build(task):
     from waam_model.core.loglog import LogLogModel
     from waam_sim_hw.core.panel import draw_plant
     from waam_tools.core.closed_loop import sensitivity_agreement, simulate_build
+    from waam_tools.offline import summary_from
     (seed, strategy, point, cfg, fb, popts, model_path, loglog_path, layers, noise, dwell,
-     every) = task
+     every, first_layer) = task
     every = every if strategy.startswith('rnn') else 0
     model = load_model(model_path)[0] if strategy.startswith('rnn') else None
     loglog = LogLogModel.load(loglog_path)
@@ -42,7 +43,7 @@ def _build(task):
             if every else None)
     judged = [x['next_layer_improved'] for x in res.finetune if 'next_layer_improved' in x]
     return {'seed': seed, 'family': drawn.family, 'strategy': strategy, 'parameters': point,
-            'summary': res.summary, 'wall_s': time.perf_counter() - t0,
+            'summary': summary_from(res, first_layer), 'wall_s': time.perf_counter() - t0,
             'finetune_accepted': sum(1 for x in res.finetune if x['accepted']),
             'finetune_runs': len(res.finetune),
             'next_layer_improved': [bool(j) for j in judged],
@@ -146,7 +147,7 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
                     continue
                 tasks.append((seed, strategy, point, cfg, fb, popts, model_path, loglog_path,
                               args.layers, args.seed, args.dwell,
-                              args.sensitivity_every))
+                              args.sensitivity_every, args.summary_from))
     t0 = time.perf_counter()
     results = []
     pool = ProcessPoolExecutor(max_workers=args.jobs) if args.jobs > 1 else None
@@ -227,7 +228,7 @@ def run_panel(args, strategies, configs, model_path, loglog_path) -> int:
         from waam_sim_hw.core.panel import describe
         with open(args.json, 'w') as f:
             json.dump({'panel': args.panel, 'seeds': seeds, 'layers': args.layers,
-                       'noise_seed': args.seed, 'dwell': args.dwell, 'wall_s': wall,
+                       'summary_from': args.summary_from, 'noise_seed': args.seed, 'dwell': args.dwell, 'wall_s': wall,
                        'plants': describe(draw_plant(s) for s in seeds),
                        'results': results, 'summary': summary}, f, indent=1)
     return 0
