@@ -114,6 +114,14 @@ def rosenthal_rise(q_w: float, v: float, xi: float, r: float, p: RosenthalParams
     return q_w / (2.0 * math.pi * p.conductivity_w_mk * p.thickness_m) * scale
 
 
+def _rise_wider(area, w, wb, c):
+    return area / w + c * (w - wb) - 2.0 / 3.0 * c * (w ** 2 - wb ** 2) / w
+
+
+def _rise_narrower(area, w, wb, c):
+    return area / w + c * w / 3.0 * (1.0 - w / wb)
+
+
 def cap_top_rise(area, w, w_below, cap_ratio):
     """Rise [m] of the top of a bead of section `area` [m^2] and width `w` [m], a parabolic
     cap of height cap_ratio w, laid on a layer of width `w_below` whose top is the same cap
@@ -122,13 +130,14 @@ def cap_top_rise(area, w, w_below, cap_ratio):
     A wider bead (w >= w_below) covers the old cap and the flanks' tops: area = w e + 2/3
     c (w^2 - w_below^2), its top e + c (w - w_below) above the old one; a narrower bead sits
     inside the old cap: area = w dh - c w^2 / 3 (1 - w / w_below). Both give area / w at
-    w = w_below, and join with one slope there."""
+    w = w_below, and join with one slope there. Floats in, a float out (the plant's step);
+    arrays in, an array out."""
+    if isinstance(area, float) and isinstance(w, float) and isinstance(w_below, float):
+        return (_rise_wider if w >= w_below else _rise_narrower)(area, w, w_below, cap_ratio)
     area, w, wb = np.asarray(area, float), np.asarray(w, float), np.asarray(w_below, float)
-    c = cap_ratio
     with np.errstate(divide='ignore', invalid='ignore'):
-        wider = area / w + c * (w - wb) - 2.0 / 3.0 * c * (w ** 2 - wb ** 2) / w
-        narrower = area / w + c * w / 3.0 * (1.0 - w / wb)
-    return np.where(w >= wb, wider, narrower)
+        return np.where(w >= wb, _rise_wider(area, w, wb, cap_ratio),
+                        _rise_narrower(area, w, wb, cap_ratio))
 
 
 class RosenthalWallPlant(WallMaps):
@@ -249,7 +258,7 @@ class RosenthalWallPlant(WallMaps):
         w = min(max(w * (1.0 + self._noise[0]), MIN_WIDTH), MAX_WIDTH)
         i = min(int(round(s / DX)), self.x.size - 1)
         w_below = self._prev_w[i] if np.isfinite(self._prev_w[i]) else w
-        dh = min(max(float(cap_top_rise(area, w, w_below, p.cap_ratio)), 0.0), 0.006)
+        dh = min(max(cap_top_rise(area, w, w_below, p.cap_ratio), 0.0), 0.006)
         self._lay(s, i, dh, w, area, melted, start, overflow)
 
     def _crater_keep(self, x: np.ndarray) -> np.ndarray:
