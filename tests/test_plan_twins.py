@@ -1,13 +1,18 @@
 """The rules of a layer plan that both sides of the graph apply, each in its own ROS-free
 core (the cell is replaceable, so the simulator does not import the controller): the
 controller side (`waam_controller.core.ends`, `.interpass`) and the cell side
-(`waam_sim_hw.core.plans`, `.build`) must read a plan the same way."""
+(`waam_sim_hw.core.plans`, `.build`) must read a plan the same way; and the process's
+sensitivity signs, which the panel's plants must show (`waam_sim_hw.core.panel`) and the
+models are judged by (`waam_model.core.analysis`)."""
 import math
 
 import pytest
 
+import numpy as np
+
 from waam_controller.core import ends, interpass
-from waam_sim_hw.core import build, plans
+from waam_model.core import analysis
+from waam_sim_hw.core import build, panel, plans
 
 FILLS = [(0.0, float('nan')), (0.0, 0.5), (1.5, 0.8), (10.0, 1.0), (10.0001, 0.5),
          (-0.1, 0.5), (1.0, -0.01), (1.0, 1.01), (1.0, float('nan')), (float('nan'), 0.5),
@@ -29,3 +34,8 @@ def test_the_limits_and_the_interpass_step_are_the_same_numbers():
     assert build.INTERPASS_STEP_S == interpass.STEP_S
     assert all(math.isfinite(v) and v > 0 for v in (plans.MAX_CRATER_FILL_S,
                                                     build.INTERPASS_STEP_S))
+
+
+def test_the_panel_and_the_models_take_the_same_process_signs():
+    assert np.array_equal(panel.PROCESS_SIGNS, analysis.PRIOR_SIGNS)
+    assert tuple(panel._ENTRY_NAMES) == tuple(analysis.SENSITIVITY_NAMES)
