@@ -1,7 +1,8 @@
 """The interpass wait through the graph: the sequencer starts each layer after the first
 when the interpass reading at its start point is at or below T_ip (within the least and
 the longest dwell), the cell's clock stands there, and the waits are those of the
-in-process build on the same plant."""
+in-process build on the same plant.  The same build's layer plans carry the installed
+layer reference (each layer's target height moved toward the wall as laid)."""
 import math
 import os
 import sys
@@ -53,3 +54,20 @@ def test_layers_start_when_their_start_point_has_cooled(tmp_path):
         assert [t for t, _ in mine] == pytest.approx(
             [p.start_time + k for k in range(len(mine))], abs=1e-6)
         assert mine[-1][1] == pytest.approx(layers[layer].start_temperature)
+    # the installed layer_reference_gain: the plan moved by the wall's filtered median lag
+    import numpy as np
+    from waam_controller.core.targets import LayerPlanner, PreviousLayer, reference_offset
+    from waam_tools.graph import config_path, read_node_params
+    gain = read_node_params(config_path('waam_controller:build_sequencer.yaml'))[
+        'layer_reference_gain']
+    assert 0.0 < gain <= 1.0
+    planner = LayerPlanner(length=plans[0].path_length, width=plans[0].target_width)
+    np.testing.assert_allclose(plans[0].target_height, planner.target_height(0, plans[0].s))
+    offset = 0.0
+    for layer in (1, 2):
+        p = plans[layer]
+        offset = reference_offset(planner, layer, PreviousLayer(p.s, p.previous_height), gain,
+                                  offset)
+        assert offset != 0.0    # the constant-input wall does not lay the plan exactly
+        np.testing.assert_allclose(p.target_height,
+                                   planner.target_height(layer, p.s) - offset, atol=1e-12)

@@ -11,6 +11,7 @@
     n_layers: 25  # layers to print at most (0: until the target height)
     dwell: 45.0  # s, inter-layer wait on the node clock
     grid_step: 0.0005  # m, path grid of the layer plan
+    layer_reference_gain: 0.25  # share of the wall's lag behind the plan a layer's target height takes on each layer (0: the plan h^(i)*, the paper; 1: one layer height on top of the wall as laid; between: a lag the controller closes fades, one it cannot close moves the reference)
     edge_exclusion: 0.005  # m, excluded at each end for the *_ex SDs
     pause_sim_during_finetune: true  # hold the sim clock while fine-tuning (sim only)
     layer_timeout: 600.0  # s (wall), longest a layer may take before abort

@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), '..')
 
 from waam_controller.core.targets import (  # noqa: E402
     layer_direction, layer_target, LayerPlanner, LayerRecorder, PreviousLayer,
-    scanner_position, target_position)
+    reference_offset, scanner_position, target_position)
 
 L = 0.110
 
@@ -144,6 +144,42 @@ def test_layer_target_clipping_and_fallbacks():
                                    [[0.0018, 0.0052], [0.0018, 0.0052]])
     assert np.isnan(layer_target(p, 3, over, np.nan)[0])
     assert layer_target(p, 1, None, 0.02, width=0.006)[1] == 0.006
+
+
+def test_wall_reference_levels_against_the_wall_not_the_plan():
+    p = LayerPlanner()
+    s = np.linspace(0.0, L, 221)
+    # After layer 4 (plan 9.0 mm) the wall stands at 6.0 mm, its last 5 mm at 4.0 mm.
+    h = np.where(s > L - 0.005, 0.004, 0.006)
+    prev = PreviousLayer(s, h)
+    assert reference_offset(p, 5, prev, 0.0) == 0.0
+    assert reference_offset(p, 5, prev, 0.0, 0.001) == 0.001
+    assert reference_offset(p, 5, prev, 1.0) == pytest.approx(0.003)
+    assert reference_offset(p, 5, prev, 0.5) == pytest.approx(0.0015)
+    assert reference_offset(p, 5, prev, 0.5, 0.001) == pytest.approx(0.002)
+    # The plan asks for its whole lag everywhere, clipped: no point is levelled.
+    y_plan = layer_target(p, 5, prev, [0.05, L])
+    np.testing.assert_allclose(y_plan[:, 0], [0.004, 0.004])
+    # Against the wall: one layer on its level, the low end its step more.
+    o = reference_offset(p, 5, prev, 1.0)
+    y_wall = layer_target(p, 5, prev, [0.05, L], offset=o)
+    np.testing.assert_allclose(y_wall[:, 0], [0.0018, 0.0038])
+    np.testing.assert_allclose(y_wall[:, 1], [0.0052, 0.0052])
+    # A wall ahead of its plan moves the target up; a met reference moves nothing.
+    ahead = PreviousLayer(s, np.full_like(s, 0.0100))
+    assert reference_offset(p, 5, ahead, 1.0) == pytest.approx(-0.001)
+    met = PreviousLayer(s, p.target_height(4, s) - 0.002)
+    assert reference_offset(p, 5, met, 0.3, 0.002) == pytest.approx(0.002)
+    # Layer 0, the substrate and a lost map keep the offset.
+    for i, m in ((0, prev), (3, PreviousLayer.substrate()), (3, PreviousLayer([], [])),
+                 (3, None)):
+        assert reference_offset(p, i, m, 1.0, 0.0007) == 0.0007
+    for bad in (-0.1, 1.5, float('nan')):
+        with pytest.raises(ValueError, match=r'layer reference gain .* is invalid; '
+                                             r'allowed: \[0, 1\]'):
+            reference_offset(p, 5, prev, bad)
+    with pytest.raises(ValueError, match='previous reference offset'):
+        reference_offset(p, 5, prev, 0.5, float('inf'))
 
 
 def test_target_position():

@@ -43,7 +43,7 @@ from waam_controller.core.interpass import (InterpassConfig, MAX_TEMPERATURE, ma
 from waam_controller.core.ends import (END_MODES, EndLearner, learn_end_programs,
                                        MAX_CRATER_FILL_TIME, sequencer_end_config)
 from waam_controller.core.strategies import MODEL_STRATEGIES, PLAN_STRATEGIES
-from waam_controller.core.targets import LayerPlanner, PreviousLayer
+from waam_controller.core.targets import LayerPlanner, PreviousLayer, reference_offset
 
 #: s (wall) after the graph shows the prediction path: the middleware completes each match
 #: on the publisher's side moments after the subscriber's side is visible
@@ -70,6 +70,9 @@ PARAMS = [
     Param('n_layers', 25, 'layers to print at most (0: until the target height)', 0, 10000),
     Param('dwell', 45.0, 's, inter-layer wait on the node clock', 0.0, 3600.0),
     Param('grid_step', 0.0005, 'm, path grid of the layer plan', 1e-5, 0.01),
+    Param('layer_reference_gain', 0.25, "share of the wall's lag behind the plan a layer's "
+          'target height takes on each layer (0: the plan, the paper; 1: one layer on top of '
+          'the wall as laid; core.targets.reference_offset)', 0.0, 1.0),
     Param('edge_exclusion', 0.005, 'm, excluded at each end for the *_ex SDs', 0.0, 0.1),
     Param('pause_sim_during_finetune', True, 'hold the sim clock while fine-tuning (sim only)'),
     Param('layer_timeout', 600.0, 's (wall), longest a layer may take before abort',
@@ -419,6 +422,7 @@ class BuildSequencer(Node):
         grid = np.arange(0.0, length + 0.5 * p['grid_step'], p['grid_step'])
         grid[-1] = length
         prev = PreviousLayer.substrate()
+        offset = 0.0    # m, the layer reference's offset below the plan (reference_offset)
         result = BuildPart.Result()
         start_time = deadline = self._period_ceil(self.now() + 0.5)
         t_prev, t_first = math.nan, math.nan
@@ -428,6 +432,13 @@ class BuildSequencer(Node):
         if saved is not None:
             first = int(saved['layers_done'])
             prev = PreviousLayer(saved['previous_s'], saved['previous_height'])
+            offset = saved.get('reference_offset', 0.0)
+            if isinstance(offset, bool) or not isinstance(offset, (int, float)) or \
+                    not math.isfinite(offset):
+                self.get_logger().warn('build %s: the saved reference_offset %r is not a '
+                                       'number; the plan is the reference again'
+                                       % (build_id, offset))
+                offset = 0.0
             stats = [LayerStatistics(**x) for x in saved['stats']]
             self.get_logger().info('build %s: resuming after layer %d from %s'
                                    % (build_id, first - 1, self.p['state_file']))
@@ -451,9 +462,12 @@ class BuildSequencer(Node):
             plan.build_id, plan.strategy, plan.layer, plan.n_layers = build_id, strategy, i, n_layers
             plan.direction, plan.path_length, plan.target_width = direction, length, width
             plan.s = grid.tolist()
-            plan.target_height = planner.target_height(i, grid).tolist()
             prev_h = prev.at(grid) if not prev.empty else planner.target_height(i - 1, grid)
             plan.previous_height = [float(v) for v in prev_h]
+            # on the plan's own grid, so that a reader of the plan finds the same offset
+            on_grid = PreviousLayer(grid, prev_h) if not prev.empty else prev
+            offset = reference_offset(planner, i, on_grid, p['layer_reference_gain'], offset)
+            plan.target_height = (planner.target_height(i, grid) - offset).tolist()
             if strategy == 'program':
                 sel = np.asarray(g.program_layer) == i
                 plan.program_fraction = np.asarray(g.program_fraction)[sel].tolist()
@@ -541,7 +555,7 @@ class BuildSequencer(Node):
             if self.ends is not None:
                 self._learn_ends(i, direction, record, prev, le)
             prev = PreviousLayer(record.s, record.total_height)
-            self._save_state(build_id, strategy, i + 1, n_layers, record, stats)
+            self._save_state(build_id, strategy, i + 1, n_layers, record, stats, offset)
             fb = BuildPart.Feedback()
             fb.layer, fb.n_layers, fb.stats, fb.state = i, n_layers, record.stats, 'dwell'
             goal_handle.publish_feedback(fb)
@@ -577,13 +591,14 @@ class BuildSequencer(Node):
             self.get_logger().warn(why)
         return state
 
-    def _save_state(self, build_id, strategy, layers_done, n_layers, record, stats) -> None:
+    def _save_state(self, build_id, strategy, layers_done, n_layers, record, stats,
+                    offset) -> None:
         if self.p['state_file']:
             save_state(self.p['state_file'], {
                 'build_id': build_id, 'strategy': strategy, 'layers_done': layers_done,
                 'n_layers': n_layers, 'model_version': record.model_version,
                 'previous_s': list(record.s), 'previous_height': list(record.total_height),
-                'stats': [x.as_dict() for x in stats]})
+                'stats': [x.as_dict() for x in stats], 'reference_offset': float(offset)})
 
     def _period_ceil(self, t: float) -> float:
         """The first control-period boundary at or after t (s)."""

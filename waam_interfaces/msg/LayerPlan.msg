@@ -9,7 +9,8 @@ int8 direction                # +1: s runs 0 -> L, -1: s runs L -> 0
 float64 path_length           # m, L
 float64 target_width          # m, w*
 float64[] s                   # m, grid of absolute path positions for the two arrays below
-float64[] target_height       # m, h^(i)*(s): target total height after this layer
+float64[] target_height       # m, h^(i)*(s): target total height after this layer (the
+                              # plan less the sequencer's layer reference offset)
 float64[] previous_height     # m, h^(i-1)(s): measured height after the previous layer
 float64[] program_fraction    # 1, open-loop input program (strategy 'program'): position
                               # along the path in the travel direction, 0 start .. 1 end

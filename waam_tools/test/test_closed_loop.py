@@ -183,11 +183,30 @@ def test_offline_command_rejects_bad_input(capsys):
                       ('prediction_horizon=0.5,1', 'prediction_horizon'),
                       ('layer_start_input=zero', 'layer_start_input'),
                       ('layer_start_regularisation=-1', 'layer_start_regularisation'),
+                      ('layer_reference_gain=1.5', 'layer_reference_gain'),
                       ('model_adapter.scope=weights', "model_adapter parameter 'scope'"),
                       ('model_adapter.regularisation=-1', "parameter 'regularisation'"),
                       ('model_adapter.n_layers=0.5', "parameter 'n_layers'")):
         code, err = offline('--set', bad)
         assert code == 2 and name in err, (bad, err)
+
+
+def test_layer_reference_moves_the_target_by_the_walls_lag():
+    """With reference_gain 1 layer 1's dh* is the plan's less the constant-input wall's
+    median lag after layer 0, wherever neither is clipped; with 0 it is the plan's."""
+    from waam_controller.core.targets import LayerPlanner
+    plan, wall = (simulate_build('baseline', CFG, n_layers=2, reference_gain=g)
+                  for g in (0.0, 1.0))
+    planner = LayerPlanner(length=float(plan.s_grid[-1]), width=CFG.target[1])
+    lag = float(np.median(planner.target_height(0, plan.s_grid) - plan.heights[0]))
+    assert abs(lag) > 1e-5
+    np.testing.assert_array_equal(plan.layers[0].target, wall.layers[0].target)
+    a, b = plan.layers[1].target[:, 0], wall.layers[1].target[:, 0]
+    free = (a > 0) & (a < CFG.dh_max_target) & (b > 0) & (b < CFG.dh_max_target)
+    assert free.sum() > 0.9 * a.size
+    np.testing.assert_allclose(a[free] - b[free], lag, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match='gain'):
+        simulate_build('baseline', CFG, n_layers=1, reference_gain=-0.5)
 
 
 def test_model_loop_response_tells_ringing_from_damping(models):

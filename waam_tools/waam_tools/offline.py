@@ -89,6 +89,11 @@ ADAPTER_PARAMS = {'model_adapter.n_layers': 'n_layers', 'model_adapter.scope': '
                   'model_adapter.seed': 'seed'}
 
 
+#: build_sequencer parameters of the layer plan that `waam offline` honours (simulate_build's
+#: keyword).
+PLAN_PARAMS = {'layer_reference_gain': 'reference_gain'}
+
+
 #: the wait between layers by the interpass temperature (degC, 0: the fixed dwell) and its
 #: [min, max] dwell in s; simulate_build's ``interpass``.
 INTERPASS_PARAMS = {'interpass_temperature': 'interpass', 'interpass_dwell': 'interpass'}
@@ -122,6 +127,17 @@ def end_options(params) -> dict:
                          '0 <= min <= max <= 3600' % (dwell,))
     if t_ip > 0.0:
         out['interpass'] = (float(t_ip), float(dwell[0]), float(dwell[1]))
+    return out
+
+
+def plan_options(params) -> dict:
+    """simulate_build's reference_gain from build_sequencer parameters, checked."""
+    out = {}
+    if 'layer_reference_gain' in params:
+        g = params['layer_reference_gain']
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not (0.0 <= g <= 1.0):
+            raise ValueError('layer_reference_gain %r is invalid; allowed: [0, 1]' % (g,))
+        out['reference_gain'] = float(g)
     return out
 
 
@@ -266,6 +282,8 @@ def installed_params(params: str = '', prediction_params: str = '') -> dict:
     base = read_node_params(params or config_path('waam_controller:geometry_controller.yaml'))
     pred = read_node_params(prediction_params or config_path('waam_model:rnn_prediction.yaml'))
     base.update({k: pred[k] for k in PREDICTION_PARAMS if k in pred})
+    sequencer = read_node_params(config_path('waam_controller:build_sequencer.yaml'))
+    base.update({k: sequencer[k] for k in PLAN_PARAMS if k in sequencer})
     adapter = read_node_params(config_path('waam_model:model_adapter.yaml'))
     base.update({k: adapter[k.split('.', 1)[1]] for k in ADAPTER_PARAMS
                  if k.split('.', 1)[1] in adapter})
@@ -279,7 +297,7 @@ def build_options(params: dict) -> tuple:
     from waam_controller.core.qp import ControllerConfig
     return (ControllerConfig.from_node_params(params).validate(),
             FeedbackConfig.from_node_params(params).validate(),
-            dict(prediction_options(params), **end_options(params),
+            dict(prediction_options(params), **end_options(params), **plan_options(params),
                  finetune_options=adapter_options(params)))
 
 
@@ -311,7 +329,8 @@ def cmd_offline(args) -> int:
         from waam_controller.core.ends import END_PARAMS
         points = sweep_points(args.set, args.sweep,
                               {**NODE_PARAMS, **FEEDBACK_PARAMS, **PREDICTION_PARAMS,
-                               **ADAPTER_PARAMS, **END_PARAMS, **INTERPASS_PARAMS})
+                               **ADAPTER_PARAMS, **END_PARAMS, **INTERPASS_PARAMS,
+                               **PLAN_PARAMS})
         base = installed_params(args.params, args.prediction_params)
         configs = [(point,) + build_options(dict(base, **point)) for point in points]
         load_plant(args.plant, args.preset)  # refuse a bad plant before any build

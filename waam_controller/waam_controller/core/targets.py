@@ -35,6 +35,7 @@ __all__ = [
     'check_plan',
     'layer_direction',
     'layer_target',
+    'reference_offset',
     'scanner_position',
     'target_position',
 ]
@@ -258,9 +259,39 @@ def increment_target(h_star, h_prev, dh_max_target: float = DH_MAX_TARGET) -> np
                    float(dh_max_target))
 
 
+def reference_offset(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer],
+                     gain: float = 0.0, previous_offset: float = 0.0) -> float:
+    """How far layer i's target height lies below the plan's h^(i)*(s), m.
+
+    The wall's lag behind the plan after layer i - 1 is the median over its measured map of
+    h^(i-1)*(s) - h^(i-1)(s) (negative when it leads).  The offset follows that lag with
+    ``gain`` in [0, 1]: o_i = o_{i-1} + gain (lag - o_{i-1}), from ``previous_offset``
+    (o_{i-1}).  gain 0 keeps the plan (the paper): a wall that lags or leads it everywhere
+    asks for its whole deficit (clipped to [0, dh_max_target]) or surplus at every point,
+    and a plant that cannot close it sits at a corner of the box along the whole path,
+    where no point is levelled against another.  gain 1 lays each layer one layer height
+    on top of the wall as laid.  In between, a lag the controller closes fades from the
+    offset, and one it cannot close moves the reference to the wall within a few layers.
+    Either way the target still raises the points below the wall's level (the wall ends)
+    and lowers those above it.  A plan that is met leaves the offset where it is; layer
+    0, the substrate and an empty map give ``previous_offset``.
+    """
+    g = float(gain)
+    if not (math.isfinite(g) and 0.0 <= g <= 1.0):
+        raise ValueError('layer reference gain %r is invalid; allowed: [0, 1]' % (gain,))
+    o = float(previous_offset)
+    if not math.isfinite(o):
+        raise ValueError('previous reference offset %r is invalid; allowed: finite (m)'
+                         % (previous_offset,))
+    if g == 0.0 or int(i) <= 0 or prev is None or prev.empty or prev.is_substrate:
+        return o
+    lag = float(np.median(planner.target_height(int(i) - 1, prev.s) - prev.h))
+    return o + g * (lag - o)
+
+
 def layer_target(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer], s,
                  dh_max_target: float = DH_MAX_TARGET,
-                 width: Optional[float] = None) -> np.ndarray:
+                 width: Optional[float] = None, offset: float = 0.0) -> np.ndarray:
     """Per-tick target y* = [h^(i)*(s) - h^(i-1)(s), w*] in m (paper Section II.E).
 
     Args:
@@ -272,6 +303,7 @@ def layer_target(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer], s
         s: absolute path position(s), m (scalar or array).
         dh_max_target: upper cap on dh*, m.
         width: w*, m; default planner.width.
+        offset: m taken off the plan's h^(i)*(s) (`reference_offset`; 0: the plan).
 
     Returns:
         shape (2,) for scalar s, (N, 2) for N positions.  dh* is clipped to
@@ -289,7 +321,10 @@ def layer_target(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer], s
         h_prev = np.where(np.isnan(s_arr), np.nan, h_prev)
     else:
         h_prev = prev.at(s_arr)
-    dh = increment_target(planner.target_height(int(i), s_arr), h_prev, dh_max_target)
+    h_star = planner.target_height(int(i), s_arr)
+    if offset:
+        h_star = h_star - float(offset)
+    dh = increment_target(h_star, h_prev, dh_max_target)
     w = planner.width if width is None else float(width)
     return np.stack([dh, np.full_like(dh, w)], axis=-1)
 

@@ -48,7 +48,8 @@ from waam_controller.core.qp import ControllerConfig
 from waam_controller.core.stats import (build_summary, layer_statistics, LayerStatistics,
                                         wall_end_steps)
 from waam_controller.core.strategies import make_strategy, MODEL_STRATEGIES, TickContext
-from waam_controller.core.targets import layer_target, LayerPlanner, PreviousLayer, target_position
+from waam_controller.core.targets import (layer_target, LayerPlanner, PreviousLayer,
+                                          reference_offset, target_position)
 
 __all__ = ['ClosedLoopResult', 'LayerTrace', 'sensitivity_agreement', 'simulate_build']
 
@@ -111,7 +112,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                    start_regularisation: Optional[float] = None,
                    ends: Optional[EndProgramConfig] = None,
                    interpass: Optional[tuple] = None,
-                   sensitivity_every: int = 0) -> ClosedLoopResult:
+                   sensitivity_every: int = 0,
+                   reference_gain: float = 0.0) -> ClosedLoopResult:
     """Build `n_layers` of a thin wall in process with one strategy.
 
     Args:
@@ -152,10 +154,15 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             sensitivity of that period (`waam_sim_hw.core.build.plant_sensitivity`, on
             copies; the build itself is unchanged): `ClosedLoopResult.sensitivity`,
             summarised by `sensitivity_agreement`.
+        reference_gain: the share of the wall's lag behind the plan each layer's target
+            height takes on (build_sequencer's ``layer_reference_gain``; 0: the plan, the
+            paper; 1: one layer on top of the wall as laid;
+            `waam_controller.core.targets.reference_offset`).
     """
     if start_input not in ('nominal', 'model'):
         raise ValueError("start_input %r is invalid; allowed: 'model', 'nominal'"
                          % (start_input,))
+    reference_offset(None, 0, None, reference_gain)   # a bad gain: ValueError
     horizon_param = tuple(int(n) for n in horizon)
     if len(horizon_param) != 2 or any(n < 0 or n > 50 for n in horizon_param):
         raise ValueError('horizon %r is invalid; allowed: 2 integers in [0, 50]' % (horizon,))
@@ -308,11 +315,14 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
             st['cf_feed'] = None
             s_map, h_map = plant.height_map()
             prev_layer = PreviousLayer(s_map, h_map, substrate=layer == 0)
+            offset = st['offset'] = reference_offset(planner, layer, prev_layer,
+                                                     reference_gain, st.get('offset', 0.0))
             u_start = u_nom
             if predictor is not None and start_input == 'model':
                 from waam_model.core.horizon import layer_input
                 h_prev = np.zeros_like(h_map) if layer == 0 else h_map
-                dh = float(np.clip(np.mean(planner.target_height(layer, s_map) - h_prev),
+                dh = float(np.clip(np.mean(planner.target_height(layer, s_map) - offset
+                                           - h_prev),
                                    1e-4, cfg.dh_max_target))
                 extra = ({} if start_regularisation is None
                          else {'regularisation': float(start_regularisation)})
@@ -323,8 +333,8 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
                 st['s_measured'] = None
                 st['s_start'] = s_now
             core.start_layer(strat, direction, length,
-                             lambda s, i=layer, prev=prev_layer: layer_target(
-                                 planner, i, prev, s, cfg.dh_max_target, w_star),
+                             lambda s, i=layer, prev=prev_layer, o=offset: layer_target(
+                                 planner, i, prev, s, cfg.dh_max_target, w_star, o),
                              u_start, fb, st['ends'])
             if predictor is not None:
                 predictor.reset()
