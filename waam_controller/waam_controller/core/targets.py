@@ -286,7 +286,7 @@ def reference_offset(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer
     if g == 0.0 or int(i) <= 0 or prev is None or prev.empty or prev.is_substrate:
         return o
     lag = float(np.median(planner.target_height(int(i) - 1, prev.s) - prev.h))
-    return o + g * (lag - o)
+    return lag if g == 1.0 else o + g * (lag - o)
 
 
 def layer_target(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer], s,
