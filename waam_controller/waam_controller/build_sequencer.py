@@ -36,7 +36,7 @@ from waam_interfaces.srv import FineTune
 
 from waam_controller.core.measurements import geometry_problem
 from waam_controller.core.stats import build_summary, layer_statistics, LayerStatistics
-from waam_controller.core.build_state import load_state, save_state
+from waam_controller.core.build_state import load_state, saved_offset, save_state
 from waam_controller.core.goals import check_goal
 from waam_controller.core.interpass import (InterpassConfig, MAX_TEMPERATURE, may_start,
                                              window)
@@ -432,13 +432,9 @@ class BuildSequencer(Node):
         if saved is not None:
             first = int(saved['layers_done'])
             prev = PreviousLayer(saved['previous_s'], saved['previous_height'])
-            offset = saved.get('reference_offset', 0.0)
-            if isinstance(offset, bool) or not isinstance(offset, (int, float)) or \
-                    not math.isfinite(offset):
-                self.get_logger().warn('build %s: the saved reference_offset %r is not a '
-                                       'number; the plan is the reference again'
-                                       % (build_id, offset))
-                offset = 0.0
+            offset, why = saved_offset(saved)
+            if why:
+                self.get_logger().warn('build %s: %s' % (build_id, why))
             stats = [LayerStatistics(**x) for x in saved['stats']]
             self.get_logger().info('build %s: resuming after layer %d from %s'
                                    % (build_id, first - 1, self.p['state_file']))
