@@ -178,6 +178,9 @@ def test_wall_reference_levels_against_the_wall_not_the_plan():
         with pytest.raises(ValueError, match=r'layer reference gain .* is invalid; '
                                              r'allowed: \[0, 1\]'):
             reference_offset(p, 5, prev, bad)
+    for bad in ('0.5', True, None):
+        with pytest.raises(ValueError, match='layer reference gain'):
+            reference_offset(p, 5, prev, bad)
     with pytest.raises(ValueError, match='previous reference offset'):
         reference_offset(p, 5, prev, 0.5, float('inf'))
 

@@ -132,13 +132,11 @@ def end_options(params) -> dict:
 
 def plan_options(params) -> dict:
     """simulate_build's reference_gain from build_sequencer parameters, checked."""
-    out = {}
-    if 'layer_reference_gain' in params:
-        g = params['layer_reference_gain']
-        if isinstance(g, bool) or not isinstance(g, (int, float)) or not (0.0 <= g <= 1.0):
-            raise ValueError('layer_reference_gain %r is invalid; allowed: [0, 1]' % (g,))
-        out['reference_gain'] = float(g)
-    return out
+    from waam_controller.core.targets import check_reference_gain
+    if 'layer_reference_gain' not in params:
+        return {}
+    return {'reference_gain': check_reference_gain(params['layer_reference_gain'],
+                                                   'layer_reference_gain')}
 
 
 def adapter_options(params) -> dict:

@@ -34,6 +34,7 @@ __all__ = [
     'PreviousLayer',
     'check_plan',
     'layer_direction',
+    'check_reference_gain',
     'layer_target',
     'reference_offset',
     'scanner_position',
@@ -259,6 +260,14 @@ def increment_target(h_star, h_prev, dh_max_target: float = DH_MAX_TARGET) -> np
                    float(dh_max_target))
 
 
+def check_reference_gain(gain, name: str = 'layer reference gain') -> float:
+    """`gain` as a float when it is a number in [0, 1], else ValueError naming `name`."""
+    if isinstance(gain, bool) or not isinstance(gain, (int, float)) or \
+            not (math.isfinite(gain) and 0.0 <= gain <= 1.0):
+        raise ValueError('%s %r is invalid; allowed: [0, 1]' % (name, gain))
+    return float(gain)
+
+
 def reference_offset(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer],
                      gain: float = 0.0, previous_offset: float = 0.0) -> float:
     """How far layer i's target height lies below the plan's h^(i)*(s), m.
@@ -276,9 +285,7 @@ def reference_offset(planner: LayerPlanner, i: int, prev: Optional[PreviousLayer
     and lowers those above it.  A plan that is met leaves the offset where it is; layer
     0, the substrate and an empty map give ``previous_offset``.
     """
-    g = float(gain)
-    if not (math.isfinite(g) and 0.0 <= g <= 1.0):
-        raise ValueError('layer reference gain %r is invalid; allowed: [0, 1]' % (gain,))
+    g = check_reference_gain(gain)
     o = float(previous_offset)
     if not math.isfinite(o):
         raise ValueError('previous reference offset %r is invalid; allowed: finite (m)'

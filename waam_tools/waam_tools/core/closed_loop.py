@@ -48,8 +48,8 @@ from waam_controller.core.qp import ControllerConfig
 from waam_controller.core.stats import (build_summary, layer_statistics, LayerStatistics,
                                         wall_end_steps)
 from waam_controller.core.strategies import make_strategy, MODEL_STRATEGIES, TickContext
-from waam_controller.core.targets import (layer_target, LayerPlanner, PreviousLayer,
-                                          reference_offset, target_position)
+from waam_controller.core.targets import (check_reference_gain, layer_target, LayerPlanner,
+                                          PreviousLayer, reference_offset, target_position)
 
 __all__ = ['ClosedLoopResult', 'LayerTrace', 'sensitivity_agreement', 'simulate_build']
 
@@ -162,7 +162,7 @@ def simulate_build(strategy: str, config: Optional[ControllerConfig] = None, mod
     if start_input not in ('nominal', 'model'):
         raise ValueError("start_input %r is invalid; allowed: 'model', 'nominal'"
                          % (start_input,))
-    reference_offset(None, 0, None, reference_gain)   # a bad gain: ValueError
+    reference_gain = check_reference_gain(reference_gain, 'reference_gain')
     horizon_param = tuple(int(n) for n in horizon)
     if len(horizon_param) != 2 or any(n < 0 or n > 50 for n in horizon_param):
         raise ValueError('horizon %r is invalid; allowed: 2 integers in [0, 50]' % (horizon,))
