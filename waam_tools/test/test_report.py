@@ -26,10 +26,15 @@ from waam_tools.report.evaluate import add_evaluate_parser, evaluate, \
 
 L = 0.020                                          # m, wall length
 S_MM = np.array([1.0, 3.0, 6.0, 8.0, 12.0, 14.0, 17.0, 19.0])   # inner (5..15 mm): 6..14
-# height pattern (x 0.1 mm x (layer + 1)): inner [1, 3, 1, 3] -> SD 1; all eight -> mean 2.5,
-# squared deviations 6 x 0.25 + 2 x 2.25 = 6, / 8 -> SD sqrt(0.75)
+# SDs are taken along the path: each sample weighs half the distance to each neighbour, an
+# end sample its one neighbour distance twice: [2, 2.5, 2.5, 3, 3, 2.5, 2.5, 2] mm (20 mm);
+# inner [2, 3, 3, 2] mm
+# height pattern (x 0.1 mm x (layer + 1)): inner [1, 3, 1, 3] -> SD 1; all eight: the 1s
+# weigh 5.5 mm, the 3s 14.5 mm -> mean 2.45, variance (5.5 x 1.45^2 + 14.5 x 0.55^2) / 20
+# = 0.7975
 H_PAT = np.array([3.0, 3.0, 1.0, 3.0, 1.0, 3.0, 3.0, 3.0])
-# width pattern (x 0.1 mm x (layer + 1)): inner [-2, 2, -2, 2] -> SD 2; all -> 16 / 8 -> sqrt(2)
+# width pattern (x 0.1 mm x (layer + 1)): inner [-2, 2, -2, 2] -> SD 2; all: mean 0,
+# variance 4 x (2.5 + 3 + 3 + 2.5) / 20 = 2.2
 W_PAT = np.array([0.0, 0.0, -2.0, 2.0, -2.0, 2.0, 0.0, 0.0])
 # temperature: [100, 100 + 10 (layer + 1)] repeated -> SD 5 (layer + 1) degC
 DH = 0.002                                         # m, layer height increment, constant
@@ -39,7 +44,7 @@ DH_OFFSET, W_OFFSET = 1e-4, -2e-4                  # m, recorded prediction - me
 def hand_sds(layer):
     """(height_sd, width_sd, height_sd_ex, width_sd_ex) in m, from the comments above."""
     k = 1e-4 * (layer + 1)
-    return math.sqrt(0.75) * k, math.sqrt(2.0) * k, 1.0 * k, 2.0 * k
+    return math.sqrt(0.7975) * k, math.sqrt(2.2) * k, 1.0 * k, 2.0 * k
 
 
 def msg(store, msgtype, /, **given):
@@ -223,11 +228,12 @@ def test_hand_computed_sds(tmp_path, storage):
     for entry in rep['builds']:
         assert entry['stats_check'] == {'checked': True, 'layers': 2, 'mismatches': []}
         # by edge: all eight samples; 2 mm leaves 3..17 mm, heights [3, 1, 3, 1, 3, 3]
-        # (mean 7/3, squared deviations 16/3, / 6 -> SD sqrt(8/9)); 5 mm is the EX value
+        # weighing [3, 2.5, 3, 3, 2.5, 3] mm: the 1s 5.5 mm, the 3s 11.5 mm -> mean 40/17,
+        # variance (5.5 x 23^2 + 11.5 x 11^2) / 17^3 = 4301/4913; 5 mm is the EX value
         by_edge = {r['edge']: r['height_sd'] for r in entry['height_sd_by_edge']}
         assert sorted(by_edge) == [0.0, 0.001, 0.002, 0.003, 0.005]
         assert by_edge[0.0] == pytest.approx(entry['summary']['mean_height_sd'], rel=1e-9)
-        assert by_edge[0.002] == pytest.approx(math.sqrt(8.0 / 9.0) * 1.5e-4, rel=1e-9)
+        assert by_edge[0.002] == pytest.approx(math.sqrt(4301.0 / 4913.0) * 1.5e-4, rel=1e-9)
         assert by_edge[0.005] == pytest.approx(1.5e-4, rel=1e-9)
         layer1 = entry['layers'][1]
         assert layer1['height_sd'] == pytest.approx(hand_sds(1)[0], rel=1e-9)

@@ -29,14 +29,62 @@ class LayerStatistics:
         return asdict(self)
 
 
-def _sd(x: np.ndarray) -> float:
-    x = x[np.isfinite(x)]
-    return float(np.std(x)) if x.size >= 2 else math.nan
+#: m, the longest stretch of path one sample stands for on either side: a longer stretch
+#: without a valid sample is a hole in the measurement, not a reading of it
+PATH_GAP = 0.005
 
 
-def _mean(x: np.ndarray) -> float:
-    x = x[np.isfinite(x)]
-    return float(np.mean(x)) if x.size else math.nan
+def path_weights(s) -> np.ndarray:
+    """The length of path each sample at positions `s` (m) stands for: half the distance to
+    each neighbour (each capped at `PATH_GAP`), the end samples counting their nearest distance to
+    another position twice, so that samples on a uniform grid weigh the same.
+
+    Statistics along the wall weigh samples by these lengths, not by their number: the
+    scanner samples once per control period, and where the torch moves faster (the run-out
+    after arc off, which carries the scanner over the last millimetres of the path) a
+    millimetre of wall has fewer samples than one laid at the layer's travel speed. Samples
+    at one position (the torch at rest) share its length.
+    """
+    s = np.asarray(s, dtype=float)
+    if s.size < 2:
+        return np.ones(s.size)
+    order = np.argsort(s, kind='stable')
+    d = np.minimum(np.diff(s[order]), PATH_GAP)
+    pos = d[d > 1e-9]                  # another position: more than a nanometre away
+    pad = (pos[:1], pos[-1:]) if pos.size else (d[:1], d[-1:])
+    w_sorted = 0.5 * (np.concatenate((pad[0], d)) + np.concatenate((d, pad[1])))
+    w = np.empty(s.size)
+    w[order] = w_sorted
+    return w if w.sum() > 0.0 else np.ones(s.size)
+
+
+def _sd(x: np.ndarray, s=None) -> float:
+    """SD of the finite samples of x, weighted by `path_weights(s)` when positions are given."""
+    ok = np.isfinite(x)
+    if s is not None:
+        ok &= np.isfinite(s)
+    x = x[ok]
+    if x.size < 2:
+        return math.nan
+    if s is None:
+        return float(np.std(x))
+    w = path_weights(s[ok])
+    m = np.sum(w * x) / np.sum(w)
+    return float(math.sqrt(np.sum(w * (x - m) ** 2) / np.sum(w)))
+
+
+def _mean(x: np.ndarray, s=None) -> float:
+    """Mean of the finite samples of x, weighted by `path_weights(s)` when positions are given."""
+    ok = np.isfinite(x)
+    if s is not None:
+        ok &= np.isfinite(s)
+    x = x[ok]
+    if not x.size:
+        return math.nan
+    if s is None:
+        return float(np.mean(x))
+    w = path_weights(s[ok])
+    return float(np.sum(w * x) / np.sum(w))
 
 
 def layer_statistics(layer: int, direction: int, length: float, s, total_height, width,
@@ -45,7 +93,9 @@ def layer_statistics(layer: int, direction: int, length: float, s, total_height,
                      period_width=None) -> LayerStatistics:
     """SD of the wall height h(s) and of the width w(s) over one layer.
 
-    `s` (m) is the absolute path position of each sample; the `*_ex` values leave out
+    `s` (m) is the absolute path position of each sample. The SDs and the mean width are
+    taken along the path: each sample weighs the length of wall it stands for
+    (`path_weights`), however densely the scanner sampled there. The `*_ex` values leave out
     `edge_exclusion` metres at each arc on/off end (the paper excludes 5 mm). Prediction
     errors compare `predicted_*` with the measured `layer_height` and `width` sample by
     sample (`period_width`, when given, is the width sampled like the predictions, for
@@ -63,9 +113,9 @@ def layer_statistics(layer: int, direction: int, length: float, s, total_height,
     w_mae = _mean(np.abs(pw - wp)) if pw.size == wp.size and wp.size else math.nan
     return LayerStatistics(
         layer=int(layer), direction=int(direction),
-        height_sd=_sd(h), width_sd=_sd(w), height_sd_ex=_sd(h[inner]),
-        width_sd_ex=_sd(w[inner]), edge_exclusion=float(edge_exclusion),
-        mean_layer_height=_mean(dh), mean_width=_mean(w), dh_prediction_mae=dh_mae,
+        height_sd=_sd(h, s), width_sd=_sd(w, s), height_sd_ex=_sd(h[inner], s[inner]),
+        width_sd_ex=_sd(w[inner], s[inner]), edge_exclusion=float(edge_exclusion),
+        mean_layer_height=_mean(dh), mean_width=_mean(w, s), dh_prediction_mae=dh_mae,
         w_prediction_mae=w_mae, temperature_sd=_sd(np.asarray(temperature, dtype=float)),
         fallback_count=int(fallback_count))
 
@@ -101,6 +151,6 @@ def wall_end_steps(s, h, zone: float = 0.005, margin: float = 0.01) -> tuple:
     mid = (s >= lo + margin) & (s <= hi - margin)
     if not mid.any():
         return (math.nan, math.nan)
-    ref = float(np.mean(h[mid]))
-    return tuple(float(np.mean(h[m])) - ref if m.any() else math.nan
+    ref = _mean(h[mid], s[mid])
+    return tuple(_mean(h[m], s[m]) - ref if m.any() else math.nan
                  for m in (s <= lo + zone, s >= hi - zone))
