@@ -109,6 +109,24 @@ def test_baseline_bag_holds_the_graph_and_safe_commands(baseline):
         assert np.isfinite(np.asarray(r.layer_height)).mean() > 0.8
     geoms = [m for _, m in topics['/bead_geometry'] if m.valid]
     assert np.median([g.n_profiles for g in geoms]) == 25, 'laser lines lost'
+    # the recorded SDs are the wall's along its path, not the samples': each sample weighs
+    # the stretch of path nearer to it than to its neighbours (the scanner samples once a
+    # period, and the run-out after arc off carries it faster than the layer's speed)
+    for r in records:
+        g = sorted((m.s, m.total_height, m.width) for m in geoms if m.layer == r.stats.layer
+                   and np.isfinite(m.total_height) and 0.0 <= m.s <= 0.11)
+        s, h, w = (np.array(x) for x in zip(*g))
+        d = np.diff(s)
+        run_out = d[-6:] if r.stats.direction > 0 else d[:6]       # where the arc went off
+        assert d.max() < 0.005 and np.median(run_out) > 1.2 * np.median(d), 'no run-out'
+        cells = np.diff(np.concatenate(([s[0] - d[0] / 2], (s[1:] + s[:-1]) / 2,
+                                        [s[-1] + d[-1] / 2])))
+        for got, x in ((r.stats.height_sd, h), (r.stats.width_sd, w)):
+            mean = np.sum(cells * x) / np.sum(cells)
+            assert got == pytest.approx(np.sqrt(np.sum(cells * (x - mean) ** 2) / np.sum(cells)),
+                                        rel=1e-6)
+        print('layer %d height SD [mm]: along the path %.4f, per sample %.4f' % (
+            r.stats.layer, r.stats.height_sd * 1e3, np.std(h) * 1e3))
     log = open(os.path.join(out, 'logs', 'cell_sim.log')).read()
     assert 'no command for period' not in log and 'not out within' not in log, log
     # every message with a header names its frame (diagnostics aside)
