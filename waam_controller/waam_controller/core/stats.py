@@ -35,9 +35,9 @@ PATH_GAP = 0.005
 
 
 def path_weights(s) -> np.ndarray:
-    """The length of path each sample at positions `s` (m) stands for: half the distance to
-    each neighbour (each capped at `PATH_GAP`), the end samples counting their nearest distance to
-    another position twice, so that samples on a uniform grid weigh the same.
+    """The length of path each sample at positions `s` (m) stands for: half the distance
+    to each neighbour (each capped at `PATH_GAP`), an end sample counting its nearest
+    distance to another position twice, so that samples on a uniform grid weigh the same.
 
     Statistics along the wall weigh samples by these lengths, not by their number: the
     scanner samples once per control period, and where the torch moves faster (the run-out
@@ -58,33 +58,28 @@ def path_weights(s) -> np.ndarray:
     return w if w.sum() > 0.0 else np.ones(s.size)
 
 
-def _sd(x: np.ndarray, s=None) -> float:
-    """SD of the finite samples of x, weighted by `path_weights(s)` when positions are given."""
+def _finite(x: np.ndarray, s=None):
+    """The finite samples of x and their weights: `path_weights` of their positions `s`,
+    or equal weights without positions."""
     ok = np.isfinite(x)
-    if s is not None:
-        ok &= np.isfinite(s)
-    x = x[ok]
+    if s is None:
+        return x[ok], None
+    ok &= np.isfinite(s)
+    return x[ok], path_weights(s[ok])
+
+
+def _sd(x: np.ndarray, s=None) -> float:
+    """SD of the finite samples of x, along the path when their positions `s` are given."""
+    x, w = _finite(x, s)
     if x.size < 2:
         return math.nan
-    if s is None:
-        return float(np.std(x))
-    w = path_weights(s[ok])
-    m = np.sum(w * x) / np.sum(w)
-    return float(math.sqrt(np.sum(w * (x - m) ** 2) / np.sum(w)))
+    return float(np.sqrt(np.average((x - np.average(x, weights=w)) ** 2, weights=w)))
 
 
 def _mean(x: np.ndarray, s=None) -> float:
-    """Mean of the finite samples of x, weighted by `path_weights(s)` when positions are given."""
-    ok = np.isfinite(x)
-    if s is not None:
-        ok &= np.isfinite(s)
-    x = x[ok]
-    if not x.size:
-        return math.nan
-    if s is None:
-        return float(np.mean(x))
-    w = path_weights(s[ok])
-    return float(np.sum(w * x) / np.sum(w))
+    """Mean of the finite samples of x, along the path when their positions `s` are given."""
+    x, w = _finite(x, s)
+    return float(np.average(x, weights=w)) if x.size else math.nan
 
 
 def layer_statistics(layer: int, direction: int, length: float, s, total_height, width,
