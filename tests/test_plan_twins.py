@@ -39,3 +39,28 @@ def test_the_limits_and_the_interpass_step_are_the_same_numbers():
 def test_the_panel_and_the_models_take_the_same_process_signs():
     assert np.array_equal(panel.PROCESS_SIGNS, analysis.PRIOR_SIGNS)
     assert tuple(panel._ENTRY_NAMES) == tuple(analysis.SENSITIVITY_NAMES)
+
+
+def test_the_in_process_run_out_is_the_robot_programs():
+    """The in-process build cools the wall over the run-out the robot program drives
+    (robot_streaming.yaml: runout_length at runout_speed) before the dwell."""
+    import yaml
+    from pathlib import Path
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / 'waam_sim_hw' / 'config'
+                          / 'robot_streaming.yaml').read_text())
+    p = next(iter(cfg.values()))['ros__parameters']
+    assert build.RUNOUT_TIME_S == pytest.approx(p['runout_length'] / p['runout_speed'],
+                                                rel=1e-12)
+
+
+def test_the_run_out_cools_the_wall_before_the_next_layer():
+    from waam_sim_hw.core.plant import ThinWallPlant
+    from waam_sim_hw.core.robot import SimRobot
+    runs = [build.run_open_loop_build(ThinWallPlant(), SimRobot(), n_layers=2, dwell=5.0,
+                                      runout_time=t) for t in (0.0, build.RUNOUT_TIME_S)]
+    assert runs[1].sim_time == pytest.approx(runs[0].sim_time + 2 * build.RUNOUT_TIME_S)
+    # a cooler wall under layer 2: its bead differs, layer 1 is the same
+    assert np.array_equal(runs[0].layer_height_maps[0], runs[1].layer_height_maps[0])
+    assert not np.array_equal(runs[0].layer_height_maps[1], runs[1].layer_height_maps[1])
+    with pytest.raises(ValueError, match='runout_time'):
+        build.run_open_loop_build(ThinWallPlant(), SimRobot(), n_layers=1, runout_time=-1.0)

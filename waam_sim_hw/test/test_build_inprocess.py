@@ -23,7 +23,7 @@ import pytest
 sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), '..')))
 
 from waam_sim_hw.core import build  # noqa: E402
-from waam_sim_hw.core.build import run_open_loop_build  # noqa: E402
+from waam_sim_hw.core.build import RUNOUT_TIME_S, run_open_loop_build  # noqa: E402
 from waam_sim_hw.core.plant import ThinWallPlant  # noqa: E402
 from waam_sim_hw.core.robot import RobotParams, SimRobot  # noqa: E402
 
@@ -42,7 +42,9 @@ def test_in_process_build_runs_much_faster_than_real_time(baseline):
     res = run_open_loop_build(ThinWallPlant(), SimRobot(), n_layers=25, seed=1)
     print('\n25-layer build: %.0f s of process in %.3f s wall, %.0fx real time'
           % (res.sim_time, res.wall_time, res.real_time_factor))
-    assert res.sim_time == pytest.approx(25 * (0.110 / 0.0075 + 45.0), rel=0.01)
+    # each layer: the path at u*'s speed, the robot's run-out past the end, the dwell
+    assert res.sim_time == pytest.approx(25 * (0.110 / 0.0075 + RUNOUT_TIME_S + 45.0),
+                                         rel=0.01)
     assert res.real_time_factor >= 300.0
 
 

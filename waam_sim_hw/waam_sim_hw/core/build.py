@@ -35,6 +35,10 @@ SUBSTEPS_PER_PERIOD = 5
 SAMPLE_LAG = 0.001        # m, the bead is sampled this far behind the torch (laid, final)
 MAX_LAYER_TIME = 3600.0   # s, a layer that has not reached its end by then is an error
 INTERPASS_STEP_S = 1.0    # s, how often an interpass wait reads the temperature proxy
+#: s, the robot program's run-out after arc off (robot_streaming's runout_length 18 mm at
+#: runout_speed 10 mm/s): the wall cools over it before the dwell, which the graph counts
+#: from the run-out's end
+RUNOUT_TIME_S = 1.8
 
 InputFn = Callable[[int, int, float], tuple[float, float]]
 EndFn = Callable[[int], tuple[float, float]]
@@ -191,7 +195,8 @@ def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
                         torch_speed: float = 0.0075, wire_feed_rate: float = 0.0635,
                         control_period: float = 0.1, dwell: float = 45.0, seed: int = 0,
                         input_fn: InputFn | None = None, end_fn: EndFn | None = None,
-                        interpass: tuple[float, float, float] | None = None) -> BuildResult:
+                        interpass: tuple[float, float, float] | None = None,
+                        runout_time: float = RUNOUT_TIME_S) -> BuildResult:
     """
     Build `n_layers` back and forth (layer i runs +1 if i is even) and record it.
 
@@ -200,12 +205,15 @@ def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
     s: torch position [m]) or are the constants `torch_speed`, `wire_feed_rate`; robot
     and plant advance in sub-steps of control_period / 5 until the torch reaches the path
     end; then, where `end_fn(layer)` gives a crater fill (t_cf [s], v_W [m/s]), the torch
-    is held at the path end with the arc on for t_cf; then arc off, end_layer and `dwell`
-    [s] of idle cooling, or with `interpass` = (T_ip [degC], min, max dwell [s]) the wait
+    is held at the path end with the arc on for t_cf; then arc off, end_layer, the robot's
+    run-out past the path end (`runout_time` [s] of idle cooling, as through the graph)
+    and `dwell` [s] of idle cooling, or with `interpass` = (T_ip [degC], min, max dwell [s]) the wait
     until the temperature proxy at the next layer's start point is at or below T_ip
     (checked every INTERPASS_STEP_S), within [min, max]. The plant is reset with `seed`;
     the robot's path length must equal the plant's.
     """
+    if not (math.isfinite(runout_time) and runout_time >= 0.0):
+        raise ValueError('runout_time %r is invalid; allowed: >= 0 s' % (runout_time,))
     if abs(robot.params.length - plant.length) > 1e-9:
         raise ValueError('robot path length %g m differs from the plant length %g m'
                          % (robot.params.length, plant.length))
@@ -249,6 +257,7 @@ def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
                 plant.step(dt, robot.s, 0.0, v_cf, True)
             t_cf = n_fill * dt
         plant.end_layer()
+        plant.idle(runout_time)
         wait = dwell
         if interpass is not None and layer + 1 < n_layers:
             t_ip, lo, hi = interpass
@@ -266,7 +275,7 @@ def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
             plant.idle(dwell)
         dwells.append(wait)
         fills.append(t_cf)
-        sim_time += k * control_period + t_cf + wait
+        sim_time += k * control_period + t_cf + runout_time + wait
         heights.append(plant.height_map()[1])
         cols = np.array(rows, dtype=float).reshape(-1, 7).T
         records.append(LayerRecord(layer, direction, *cols))
