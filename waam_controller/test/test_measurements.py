@@ -93,4 +93,5 @@ def test_mean_width_and_end_steps_are_taken_along_the_path():
     first, last = wall_end_steps(s, _crater_profile(s))
     fine = np.linspace(0.0, 0.11, 22001)
     ref_first, ref_last = wall_end_steps(fine, _crater_profile(fine))
-    assert last == pytest.approx(ref_last, abs=2e-5) and first == pytest.approx(ref_first, abs=2e-5)
+    assert last == pytest.approx(ref_last, abs=2e-5)
+    assert first == pytest.approx(ref_first, abs=2e-5)

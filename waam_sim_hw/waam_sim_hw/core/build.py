@@ -207,9 +207,9 @@ def run_open_loop_build(plant, robot: SimRobot, n_layers: int = 25,
     end; then, where `end_fn(layer)` gives a crater fill (t_cf [s], v_W [m/s]), the torch
     is held at the path end with the arc on for t_cf; then arc off, end_layer, the robot's
     run-out past the path end (`runout_time` [s] of idle cooling, as through the graph)
-    and `dwell` [s] of idle cooling, or with `interpass` = (T_ip [degC], min, max dwell [s]) the wait
-    until the temperature proxy at the next layer's start point is at or below T_ip
-    (checked every INTERPASS_STEP_S), within [min, max]. The plant is reset with `seed`;
+    and `dwell` [s] of idle cooling, or with `interpass` = (T_ip [degC], min, max dwell
+    [s]) the wait until the temperature proxy at the next layer's start point is at or
+    below T_ip (checked every INTERPASS_STEP_S), within [min, max]. The plant is reset with `seed`;
     the robot's path length must equal the plant's.
     """
     if not (math.isfinite(runout_time) and runout_time >= 0.0):
